@@ -1,0 +1,145 @@
+"""Adversarial imitation: discriminator state, its loss (BCE + gradient penalty), and AIL rewards.
+
+The discriminator sees x = [normalised obs, action] and outputs a logit l, clipped to [-10, 10];
+D = sigmoid(l). Expert pairs are labelled 1, policy (replay) pairs 0. The two-sided gradient
+penalty 4.0 * mean (||grad_x l(x_hat)|| - 1)^2 is taken on random interpolates x_hat.
+
+Rewards from the logit (times `reward_scale`):
+
+| transform    | r(s, a)                        |
+| ------------ | ------------------------------ |
+| `gail`       | log D = -softplus(-l)          |  (the reference code's GAIL reward)
+| `gail_paper` | -log(1 - D) = softplus(l)      |  (the paper's table)
+| `f_max_rkl`  | l = log D - log(1 - D)         |
+| `airl`       | l                              |
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+LOGIT_CLIP = 10.0
+REWARD_TRANSFORMS: dict[str, Callable[[jax.Array], jax.Array]] = {
+    "gail": lambda logit: -jax.nn.softplus(-logit),
+    "gail_paper": lambda logit: jax.nn.softplus(logit),
+    "f_max_rkl": lambda logit: logit,
+    "airl": lambda logit: logit,
+}
+BN_MODES = ("batch", "running")
+
+
+def reward_from_logit(logit: jax.Array, transform: str, reward_scale: float = 1.0) -> jax.Array:
+    """The AIL reward of a (raw) logit: the logit is clipped to [-10, 10] first."""
+    if transform not in REWARD_TRANSFORMS:
+        raise ValueError(f"unknown reward transform '{transform}'; choose one of {sorted(REWARD_TRANSFORMS)}")
+    return reward_scale * REWARD_TRANSFORMS[transform](jnp.clip(logit, -LOGIT_CLIP, LOGIT_CLIP))
+
+
+@struct.dataclass
+class DiscState:
+    params: dict
+    batch_stats: dict  # running batch-norm statistics ({} for the MLP discriminator)
+    opt_state: optax.OptState
+    steps: jax.Array
+
+
+class Discriminator:
+    """A discriminator network with its optimiser and loss; all methods are pure."""
+
+    def __init__(
+        self,
+        net: nn.Module,
+        lr: float = 3e-4,
+        beta1: float = 0.0,
+        gp_weight: float = 4.0,
+        bn_mode: str = "batch",
+    ):
+        if bn_mode not in BN_MODES:
+            raise ValueError(f"unknown disc batch-norm mode '{bn_mode}'; choose one of {BN_MODES}")
+        self.net = net
+        self.opt = optax.adam(lr, b1=beta1)
+        self.gp_weight = gp_weight
+        self.bn_mode = bn_mode
+
+    def init(self, key: jax.Array, input_size: int) -> DiscState:
+        variables = self.net.init(key, jnp.zeros((2, input_size)), train=False)
+        params = variables["params"]
+        return DiscState(
+            params=params,
+            batch_stats=variables.get("batch_stats", {}),
+            opt_state=self.opt.init(params),
+            steps=jnp.zeros((), jnp.int32),
+        )
+
+    def logits(self, params, batch_stats, x: jax.Array, train: bool) -> tuple[jax.Array, dict]:
+        """Raw (unclipped) logits [B] and the updated running statistics (unchanged if not train)."""
+        variables = {"params": params, "batch_stats": batch_stats}
+        if train and batch_stats:
+            logit, updates = self.net.apply(variables, x, train=True, mutable=["batch_stats"])
+            return logit, updates["batch_stats"]
+        return self.net.apply(variables, x, train=train), batch_stats
+
+    def reward_fn(self, state: DiscState, transform: str, reward_scale: float):
+        """r(obs_n [B, o], action [B, a]) -> [B], differentiable in the action.
+
+        In 'batch' mode batch norm uses the statistics of the batch it is given (as the reference
+        does, also inside the actor and critic losses); in 'running' mode the running ones.
+        Running statistics are never updated here.
+        """
+        train = self.bn_mode == "batch"
+
+        def reward(obs: jax.Array, action: jax.Array) -> jax.Array:
+            x = jnp.concatenate([obs, action], axis=-1)
+            logit, _ = self.logits(state.params, state.batch_stats, x, train=train)
+            return reward_from_logit(logit, transform, reward_scale)
+
+        return reward
+
+    def loss(self, params, batch_stats, expert_x, policy_x, key) -> tuple[jax.Array, tuple[dict, dict]]:
+        """BCE (expert 1, policy 0) + gradient penalty. expert_x, policy_x: [B, o + a]."""
+        x = jnp.concatenate([expert_x, policy_x], axis=0)
+        logit, new_stats = self.logits(params, batch_stats, x, train=True)
+        logit = jnp.clip(logit, -LOGIT_CLIP, LOGIT_CLIP)
+        n = expert_x.shape[0]
+        expert_logit, policy_logit = logit[:n], logit[n:]
+        bce = 0.5 * (jnp.mean(jax.nn.softplus(-expert_logit)) + jnp.mean(jax.nn.softplus(policy_logit)))
+
+        eps = jax.random.uniform(key, (n, 1))
+        x_hat = eps * expert_x + (1.0 - eps) * policy_x
+
+        def summed_logit(xh):
+            return jnp.sum(self.logits(params, batch_stats, xh, train=True)[0])
+
+        grad = jax.grad(summed_logit)(x_hat)
+        grad_norm = jnp.sqrt(jnp.sum(jnp.square(grad), axis=-1) + 1e-12)
+        penalty = jnp.mean(jnp.square(grad_norm - 1.0))
+        total = bce + self.gp_weight * penalty
+        metrics = {
+            "disc_loss": bce,
+            "disc_penalty": penalty,
+            "expert_logit": jnp.mean(expert_logit),
+            "policy_logit": jnp.mean(policy_logit),
+            "disc_accuracy": 0.5 * (jnp.mean(expert_logit > 0) + jnp.mean(policy_logit < 0)),
+        }
+        return total, (new_stats, metrics)
+
+    def update(self, state: DiscState, expert_x, policy_x, key) -> tuple[DiscState, dict]:
+        grads, (new_stats, metrics) = jax.grad(self.loss, has_aux=True)(
+            state.params, state.batch_stats, expert_x, policy_x, key
+        )
+        updates, opt_state = self.opt.update(grads, state.opt_state, state.params)
+        return (
+            DiscState(
+                params=optax.apply_updates(state.params, updates),
+                batch_stats=new_stats,
+                opt_state=opt_state,
+                steps=state.steps + 1,
+            ),
+            metrics,
+        )

@@ -1,0 +1,76 @@
+"""TrainConfig: every setting of one training run, flat and hashable (it is a static jit argument)."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    algo: str
+    # schedule (SPEC section 4); env steps are counted over all vectorised envs
+    total_steps: int = 25_000
+    num_envs: int = 1
+    episode_length: int | None = None  # None: the env's own
+    train_every: int = 20
+    loops: int = 10
+    min_steps: int = 100
+    replay_size: int = 10_000
+    batch_size: int = 256
+    random_warmup: bool = True  # uniform random actions until min_steps (SAC's start steps)
+    # agent
+    hidden: tuple[int, ...] = (256, 256)
+    activation: str = "relu"
+    actor_lr: float = 1e-3
+    critic_lr: float = 1e-3
+    alpha: float = 0.2
+    learn_alpha: bool = False
+    target_entropy: float | None = None
+    gamma: float = 0.99
+    polyak: float = 0.995
+    critic_steps: int = 1
+    # discriminator and reward
+    disc_hidden: tuple[int, ...] = (128, 128)
+    disc_activation: str = "tanh"
+    disc_lr: float = 3e-4
+    disc_beta1: float = 0.0
+    gp_weight: float = 4.0
+    disc_bn: str = "batch"  # "batch" (the reference) | "running"
+    disc_pretrain_steps: int = 100
+    reward_transform: str | None = None  # None: the algorithm's
+    reward_scale: float = 1.0
+    # data
+    expert_episodes: int = 64
+    normalise_obs: bool = True
+    # behaviour cloning: total_steps counts gradient steps
+    bc_batch_size: int = 256
+    # evaluation
+    eval_every: int = 5_000
+    eval_episodes: int = 20
+
+    def replace(self, **changes) -> TrainConfig:
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainConfig:
+        names = {f.name: f for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - set(names))
+        if unknown:
+            raise ValueError(f"unknown setting(s) {unknown}; valid settings: {sorted(names)}")
+        out = {}
+        for k, v in d.items():
+            if isinstance(v, list):
+                v = tuple(v)
+            out[k] = v
+        return cls(**out)
+
+    def hash(self) -> str:
+        """A short stable digest, stored in checkpoints and exports to tell configs apart."""
+        blob = json.dumps(self.to_dict(), sort_keys=True, default=str).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]

@@ -1,0 +1,214 @@
+"""The actor-critic learner: SAC (critic Q), SARC (critic C) and Naive-Diff (no critic) as data.
+
+One immutable `AgentState`; `Agent.update(state, batch, reward_fn, key)` is one agent step:
+`critic_steps` critic steps on the batch, one actor step, an optional temperature step, then
+Polyak averaging of the target critics. The three variants differ only in `AgentConfig`:
+
+| variant    | critic | reward in the critic target      | reward in the actor loss          |
+| ---------- | ------ | -------------------------------- | --------------------------------- |
+| SAC        | "q"    | batch.reward, a constant         | none                              |
+| SARC       | "c"    | reward_fn(s', a~'), no gradient  | reward_fn(s, a~), differentiated  |
+| Naive-Diff | "none" | (no critic)                      | reward_fn(s, a~), differentiated  |
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from arc_jax import losses
+from arc_jax.networks import Actor, TwinCritic, deterministic_action, squashed_sample
+from arc_jax.types import Transition
+
+CRITIC_KINDS = ("q", "c", "none")
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    obs_size: int
+    action_size: int
+    critic: str = "q"  # "q" (SAC) | "c" (SARC) | "none" (Naive-Diff)
+    hidden: tuple[int, ...] = (256, 256)
+    activation: str = "relu"
+    actor_lr: float = 1e-3
+    critic_lr: float = 1e-3
+    alpha: float = 0.2  # initial (or fixed) entropy weight
+    learn_alpha: bool = False
+    target_entropy: float | None = None  # default -action_size
+    alpha_lr: float = 3e-4
+    gamma: float = 0.99
+    polyak: float = 0.995
+    critic_steps: int = 1  # critic steps per actor step (SARC: 10 in the paper)
+
+    def __post_init__(self):
+        if self.critic not in CRITIC_KINDS:
+            raise ValueError(f"unknown critic '{self.critic}'; choose one of {CRITIC_KINDS}")
+        if self.critic_steps < 1:
+            raise ValueError("critic_steps must be >= 1")
+
+    @property
+    def differentiates_reward(self) -> bool:
+        """Whether the actor's loss contains r(s, a~) (SARC and Naive-Diff) or not (SAC)."""
+        return self.critic != "q"
+
+
+@struct.dataclass
+class AgentState:
+    actor_params: dict
+    critic_params: dict
+    target_critic_params: dict
+    actor_opt_state: optax.OptState
+    critic_opt_state: optax.OptState
+    log_alpha: jax.Array
+    alpha_opt_state: optax.OptState
+    steps: jax.Array  # actor steps taken
+
+
+@dataclass(frozen=True)
+class Agent:
+    config: AgentConfig
+    actor: Actor
+    critic: TwinCritic
+    actor_opt: optax.GradientTransformation
+    critic_opt: optax.GradientTransformation
+    alpha_opt: optax.GradientTransformation
+
+    # -- networks as functions --------------------------------------------------------------
+    def policy_fn(self, actor_params, obs):
+        return self.actor.apply(actor_params, obs)
+
+    def critic_fn(self, critic_params, obs, action):
+        return self.critic.apply(critic_params, obs, action)
+
+    def act(self, actor_params, obs: jax.Array, key: jax.Array) -> jax.Array:
+        """Stochastic action for acting in the env. obs [B, o] -> [B, a]."""
+        mean, log_std = self.policy_fn(actor_params, obs)
+        return squashed_sample(mean, log_std, key)[0]
+
+    def act_deterministic(self, actor_params, obs: jax.Array) -> jax.Array:
+        return deterministic_action(self.policy_fn(actor_params, obs)[0])
+
+    # -- state -----------------------------------------------------------------------------
+    def init(self, key: jax.Array) -> AgentState:
+        k_actor, k_critic = jax.random.split(key)
+        obs = jnp.zeros((1, self.config.obs_size))
+        action = jnp.zeros((1, self.config.action_size))
+        actor_params = self.actor.init(k_actor, obs)
+        critic_params = self.critic.init(k_critic, obs, action)
+        log_alpha = jnp.log(jnp.asarray(self.config.alpha, jnp.float32))
+        return AgentState(
+            actor_params=actor_params,
+            critic_params=critic_params,
+            target_critic_params=critic_params,
+            actor_opt_state=self.actor_opt.init(actor_params),
+            critic_opt_state=self.critic_opt.init(critic_params),
+            log_alpha=log_alpha,
+            alpha_opt_state=self.alpha_opt.init(log_alpha),
+            steps=jnp.zeros((), jnp.int32),
+        )
+
+    # -- one agent step --------------------------------------------------------------------
+    def update(
+        self,
+        state: AgentState,
+        batch: Transition,
+        reward_fn: Callable[[jax.Array, jax.Array], jax.Array] | None,
+        key: jax.Array,
+    ) -> tuple[AgentState, dict]:
+        """critic_steps critic steps, one actor step, alpha step, Polyak.
+
+        batch: normalised obs/next_obs [B, o], action [B, a], reward [B] (used by SAC only), done [B].
+        reward_fn: (normalised obs [B, o], action [B, a]) -> [B]; required for SARC and Naive-Diff.
+        """
+        cfg = self.config
+        if cfg.differentiates_reward and reward_fn is None:
+            raise ValueError(f"critic '{cfg.critic}' needs a differentiable reward_fn")
+        alpha = jnp.exp(state.log_alpha)
+        k_critic, k_actor = jax.random.split(key)
+        metrics = {}
+
+        if cfg.critic != "none":
+            state, critic_metrics = self._critic_steps(state, batch, reward_fn, alpha, k_critic)
+            metrics.update(critic_metrics)
+
+        actor_reward_fn = reward_fn if cfg.differentiates_reward else None
+        critic_fn = None if cfg.critic == "none" else self.critic_fn
+
+        def loss(actor_params):
+            return losses.actor_loss(
+                actor_params, self.policy_fn, batch.obs, k_actor, alpha,
+                state.critic_params, critic_fn, actor_reward_fn,
+            )
+
+        (actor_loss, aux), grads = jax.value_and_grad(loss, has_aux=True)(state.actor_params)
+        updates, actor_opt_state = self.actor_opt.update(grads, state.actor_opt_state, state.actor_params)
+        actor_params = optax.apply_updates(state.actor_params, updates)
+        metrics.update(actor_loss=actor_loss, alpha=alpha, **aux)
+
+        log_alpha, alpha_opt_state = state.log_alpha, state.alpha_opt_state
+        if cfg.learn_alpha:
+            target_entropy = -float(cfg.action_size) if cfg.target_entropy is None else cfg.target_entropy
+            log_prob = -aux["entropy"]
+            g = jax.grad(losses.alpha_loss)(state.log_alpha, log_prob, target_entropy)
+            upd, alpha_opt_state = self.alpha_opt.update(g, state.alpha_opt_state, state.log_alpha)
+            log_alpha = optax.apply_updates(state.log_alpha, upd)
+
+        target = state.target_critic_params
+        if cfg.critic != "none":
+            target = optax.incremental_update(state.critic_params, target, 1.0 - cfg.polyak)
+        state = state.replace(
+            actor_params=actor_params,
+            actor_opt_state=actor_opt_state,
+            log_alpha=log_alpha,
+            alpha_opt_state=alpha_opt_state,
+            target_critic_params=target,
+            steps=state.steps + 1,
+        )
+        return state, metrics
+
+    def critic_target(self, state: AgentState, batch: Transition, reward_fn, alpha, key) -> jax.Array:
+        """y [B] for the configured critic, with a fresh a~' ~ pi(.|s')."""
+        cfg = self.config
+        next_action, next_log_prob = losses.sample_policy(self.policy_fn, state.actor_params, batch.next_obs, key)
+        if cfg.critic == "q":
+            return losses.q_target(
+                batch.reward, batch.next_obs, batch.done, next_action, next_log_prob,
+                state.target_critic_params, self.critic_fn, alpha, cfg.gamma,
+            )
+        return losses.c_target(
+            batch.next_obs, batch.done, next_action, next_log_prob,
+            state.target_critic_params, self.critic_fn, reward_fn, alpha, cfg.gamma,
+        )
+
+    def _critic_steps(self, state: AgentState, batch: Transition, reward_fn, alpha, key):
+        def one_step(carry, k):
+            params, opt_state = carry
+            target = self.critic_target(state.replace(critic_params=params), batch, reward_fn, alpha, k)
+            loss, grads = jax.value_and_grad(losses.critic_regression_loss)(
+                params, self.critic_fn, batch.obs, batch.action, target
+            )
+            updates, opt_state = self.critic_opt.update(grads, opt_state, params)
+            return (optax.apply_updates(params, updates), opt_state), (loss, jnp.mean(target))
+
+        keys = jax.random.split(key, self.config.critic_steps)
+        (params, opt_state), (loss, target_mean) = jax.lax.scan(
+            one_step, (state.critic_params, state.critic_opt_state), keys
+        )
+        state = state.replace(critic_params=params, critic_opt_state=opt_state)
+        return state, {"critic_loss": loss[-1], "critic_target": target_mean[-1]}
+
+
+def make_agent(config: AgentConfig) -> Agent:
+    return Agent(
+        config=config,
+        actor=Actor(config.action_size, tuple(config.hidden), config.activation),
+        critic=TwinCritic(tuple(config.hidden), config.activation),
+        actor_opt=optax.adam(config.actor_lr),
+        critic_opt=optax.adam(config.critic_lr),
+        alpha_opt=optax.adam(config.alpha_lr),
+    )

@@ -1,0 +1,137 @@
+"""Networks: tanh-squashed Gaussian actor, twin critics (Q or C), and the two discriminators.
+
+All are flax.linen modules. Inputs are already normalised observations; actions lie in [-1, 1].
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
+ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {
+    "relu": nn.relu,
+    "tanh": nn.tanh,
+    "elu": nn.elu,
+    "leaky_relu": nn.leaky_relu,
+}
+
+
+def activation(name: str) -> Callable[[jax.Array], jax.Array]:
+    if name not in ACTIVATIONS:
+        raise ValueError(f"unknown activation '{name}'; choose one of {sorted(ACTIVATIONS)}")
+    return ACTIVATIONS[name]
+
+
+class MLP(nn.Module):
+    """Dense layers with `act` between them; the last layer of size `out` is linear (if given)."""
+
+    hidden: Sequence[int]
+    act: str = "relu"
+    out: int | None = None
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        f = activation(self.act)
+        for width in self.hidden:
+            x = f(nn.Dense(width)(x))
+        if self.out is not None:
+            x = nn.Dense(self.out)(x)
+        return x
+
+
+class Actor(nn.Module):
+    """Gaussian policy with two heads. obs [B, o] -> (mean [B, a], log_std [B, a] in [-20, 2])."""
+
+    action_size: int
+    hidden: Sequence[int] = (256, 256)
+    act: str = "relu"
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        h = MLP(self.hidden, self.act)(obs)
+        mean = nn.Dense(self.action_size, name="mean")(h)
+        log_std = nn.Dense(self.action_size, name="log_std")(h)
+        return mean, jnp.clip(log_std, LOG_STD_MIN, LOG_STD_MAX)
+
+
+def squashed_sample(mean: jax.Array, log_std: jax.Array, key: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Reparameterised a = tanh(u), u ~ N(mean, std). Returns (action [B, a], log_prob [B]).
+
+    log pi(a) = log N(u) - sum log(1 - tanh(u)^2), with the correction written as
+    2 (log 2 - u - softplus(-2u)), which is exact and stable for large |u|.
+    """
+    std = jnp.exp(log_std)
+    noise = jax.random.normal(key, mean.shape, mean.dtype)
+    u = mean + std * noise
+    log_normal = -0.5 * jnp.square(noise) - log_std - 0.5 * jnp.log(2.0 * jnp.pi)
+    correction = 2.0 * (jnp.log(2.0) - u - jax.nn.softplus(-2.0 * u))
+    return jnp.tanh(u), jnp.sum(log_normal - correction, axis=-1)
+
+
+def deterministic_action(mean: jax.Array) -> jax.Array:
+    """The deterministic policy used for evaluation and export: tanh(mean)."""
+    return jnp.tanh(mean)
+
+
+class TwinCritic(nn.Module):
+    """Two independent critics. (obs [B, o], action [B, a]) -> values [2, B]."""
+
+    hidden: Sequence[int] = (256, 256)
+    act: str = "relu"
+
+    @nn.compact
+    def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
+        x = jnp.concatenate([obs, action], axis=-1)
+        twins = nn.vmap(
+            MLP,
+            variable_axes={"params": 0},
+            split_rngs={"params": True},
+            in_axes=None,
+            out_axes=0,
+            axis_size=2,
+        )(self.hidden, self.act, 1)
+        return twins(x)[..., 0]
+
+
+class MLPDiscriminator(nn.Module):
+    """The standard-AIL discriminator: MLP (128, 128) tanh -> logit [B]."""
+
+    hidden: Sequence[int] = (128, 128)
+    act: str = "tanh"
+
+    @nn.compact
+    def __call__(self, x: jax.Array, train: bool = True) -> jax.Array:
+        del train  # no batch statistics in this architecture
+        return MLP(self.hidden, self.act, 1)(x)[..., 0]
+
+
+class ResNetDiscriminator(nn.Module):
+    """ARC's discriminator: Linear(in, w), blocks h <- h + LeakyReLU(BatchNorm(Linear(h))), Linear(w, 1).
+
+    train=True normalises with the batch's own statistics (and updates the running ones when the
+    `batch_stats` collection is mutable); train=False uses the running statistics.
+    """
+
+    width: int = 128
+    blocks: int = 2
+
+    @nn.compact
+    def __call__(self, x: jax.Array, train: bool = True) -> jax.Array:
+        h = nn.Dense(self.width)(x)
+        for _ in range(self.blocks):
+            z = nn.Dense(self.width)(h)
+            z = nn.BatchNorm(use_running_average=not train, momentum=0.9, epsilon=1e-5)(z)
+            h = h + nn.leaky_relu(z, negative_slope=0.2)
+        return nn.Dense(1)(h)[..., 0]
+
+
+def make_discriminator(kind: str, hidden: Sequence[int] = (128, 128), act: str = "tanh") -> nn.Module:
+    if kind == "mlp":
+        return MLPDiscriminator(tuple(hidden), act)
+    if kind == "resnet":
+        return ResNetDiscriminator(width=int(hidden[0]), blocks=len(hidden))
+    raise ValueError(f"unknown discriminator '{kind}'; choose 'mlp' or 'resnet'")

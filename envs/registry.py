@@ -1,0 +1,75 @@
+"""One registry: an env name -> an `EnvSpec` with a Brax `Env` and what the trainers need to know."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Callable
+
+import jax
+from brax.envs.base import Env
+
+DEMO_DIR = os.path.join(os.path.dirname(__file__), "demos")
+BRAX_TASKS = ("ant", "walker2d", "halfcheetah", "hopper")
+FETCH_TASKS = ("fetch_reach", "fetch_push")
+KNOWN_ENVS = BRAX_TASKS + FETCH_TASKS + ("driving1d",)
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """An environment and its facts.
+
+    env: a Brax `Env` with no wrappers: `done` is termination only; the time limit is
+      `episode_length`, applied by the trainers and evaluators (a time-limit end is not terminal).
+    reward_fn: the true reward as a differentiable function r(obs [B, o], action [B, a]) -> [B],
+      or None where the reward depends on the simulator state.
+    expert: a jax controller obs [..., o] -> action [..., a], or None (Mujoco experts are SAC policies).
+    """
+
+    name: str
+    env: Env
+    episode_length: int
+    family: str  # "mujoco" | "fetch" | "toy": selects the SPEC's default settings
+    reward_fn: Callable[[jax.Array, jax.Array], jax.Array] | None = None
+    expert: Callable[[jax.Array], jax.Array] | None = None
+    info: dict = field(default_factory=dict)
+
+    @property
+    def obs_size(self) -> int:
+        return int(self.env.observation_size)
+
+    @property
+    def action_size(self) -> int:
+        return int(self.env.action_size)
+
+    @property
+    def demo_path(self) -> str:
+        return os.path.join(DEMO_DIR, f"{self.name}.npz")
+
+
+class UnknownEnvError(ValueError):
+    pass
+
+
+def make_env(name: str, backend: str | None = None, episode_length: int | None = None) -> EnvSpec:
+    """Resolve an env name. backend: the Brax physics backend for the Mujoco tasks (default 'mjx')."""
+    if name == "driving1d":
+        from envs import driving1d
+
+        return EnvSpec(
+            name=name,
+            env=driving1d.Driving1D(),
+            episode_length=episode_length or driving1d.HORIZON,
+            family="toy",
+            reward_fn=driving1d.reward_fn,
+            expert=lambda obs: driving1d.expert_action(obs),
+        )
+    if name in BRAX_TASKS:
+        from envs import brax_tasks
+
+        return brax_tasks.make(name, backend=backend or "mjx", episode_length=episode_length or 1000)
+    if name in FETCH_TASKS:
+        from envs import fetch
+
+        return fetch.make(name, episode_length=episode_length)
+    raise UnknownEnvError(f"unknown env '{name}'; known envs: {', '.join(KNOWN_ENVS)}")
