@@ -1,0 +1,92 @@
+"""Checkpoints of the whole training state (orbax), written atomically, with a JSON sidecar.
+
+Layout under `run_dir/checkpoints/`: orbax step folders `<iteration>/` (orbax writes each into a
+temporary folder and renames it when complete, so a killed run never leaves a half checkpoint
+that looks whole), and `<iteration>/../meta-<iteration>.json` holding the config, its hash, the
+env, the seeds and the host-side history needed to resume (metrics so far).
+
+The state saved is everything that changes: all parameters and target parameters, optimizer
+states, discriminator and its batch-norm statistics, the replay buffer, env states, rng,
+normaliser and counters, for every seed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from typing import Any
+
+import jax
+import orbax.checkpoint as ocp
+
+CHECKPOINT_DIR = "checkpoints"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be restored into the requested run."""
+
+
+def _manager(run_dir: str, max_to_keep: int = 2) -> ocp.CheckpointManager:
+    directory = os.path.abspath(os.path.join(run_dir, CHECKPOINT_DIR))
+    options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True, enable_async_checkpointing=False)
+    return ocp.CheckpointManager(directory, options=options)
+
+
+def write_json_atomic(path: str, payload: Any) -> None:
+    """Write JSON to `path` through a temporary file and a rename."""
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(payload, f, indent=2, default=str)
+    os.replace(tmp, path)
+
+
+def save(run_dir: str, step: int, state, meta: dict, max_to_keep: int = 2) -> None:
+    """Save `state` (any pytree of arrays) as checkpoint `step`, then its sidecar."""
+    with _manager(run_dir, max_to_keep) as manager:
+        manager.save(step, args=ocp.args.StandardSave(state))
+        manager.wait_until_finished()
+        kept = set(manager.all_steps())
+    folder = os.path.join(run_dir, CHECKPOINT_DIR)
+    write_json_atomic(os.path.join(folder, f"meta-{step}.json"), {"step": step, **meta})
+    for name in os.listdir(folder):  # drop sidecars of checkpoints orbax has rotated out
+        if name.startswith("meta-") and int(name[5:-5]) not in kept:
+            os.remove(os.path.join(folder, name))
+
+
+def latest_step(run_dir: str) -> int | None:
+    """The newest complete checkpoint (one with its sidecar), or None."""
+    folder = os.path.join(run_dir, CHECKPOINT_DIR)
+    if not os.path.isdir(folder):
+        return None
+    with _manager(run_dir) as manager:
+        steps = sorted(manager.all_steps())
+    steps = [s for s in steps if os.path.exists(os.path.join(folder, f"meta-{s}.json"))]
+    return steps[-1] if steps else None
+
+
+def read_meta(run_dir: str, step: int) -> dict:
+    with open(os.path.join(run_dir, CHECKPOINT_DIR, f"meta-{step}.json")) as f:
+        return json.load(f)
+
+
+def restore(run_dir: str, target, step: int | None = None):
+    """Restore checkpoint `step` (default: latest) into the structure and shapes of `target`.
+
+    Returns (state, meta). Raises CheckpointError if there is none or its shapes differ.
+    """
+    step = latest_step(run_dir) if step is None else step
+    if step is None:
+        raise CheckpointError(f"no checkpoint in {os.path.join(run_dir, CHECKPOINT_DIR)}")
+    abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, target)
+    try:
+        with _manager(run_dir) as manager:
+            state = manager.restore(step, args=ocp.args.StandardRestore(abstract))
+    except Exception as e:  # orbax raises several types for mismatched trees and shapes
+        raise CheckpointError(
+            f"checkpoint {step} in {run_dir} does not match this run's state "
+            f"(a different env, algorithm, network size or seed count?): {type(e).__name__}: {e}"
+        ) from e
+    return state, read_meta(run_dir, step)
