@@ -1,0 +1,141 @@
+"""Export a trained deterministic actor to the numpy runtime's file format (`arc_jax.bridge`).
+
+The JAX side of the bridge: flax parameters -> the dense layers of `a = tanh(mean(obs_n))`, the
+observation normaliser, action bounds and provenance -> one `.npz` file. The bridge never
+imports this module (it must run where JAX is absent).
+
+    meta = export_run("runs/fetch_reach-sac", "reach.npz")          # best seed, latest checkpoint
+    meta = export_run("runs/fetch_reach-sac", "reach.npz", seed_index=2)
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any
+
+import jax
+import numpy as np
+
+from arc_jax.bridge.policy import write_policy_file
+
+RESULTS_FILE = "results.json"
+
+
+def actor_layers(actor_params: dict) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The dense layers of one seed's `networks.Actor` on the deterministic path, in order.
+
+    actor_params: {'params': {'MLP_0': {'Dense_0': {kernel [o, h1], bias [h1]}, ...}, 'mean': {...},
+    'log_std': {...}}} without a seeds axis. Returns [(kernel [n_in, n_out], bias [n_out])], the
+    hidden layers then the mean head; the log_std head is not needed by tanh(mean).
+    """
+    params = actor_params["params"]
+    hidden = params.get("MLP_0", {})
+    # Dense_10 must follow Dense_9: order by the index flax appends, not by the string.
+    names = sorted(hidden, key=lambda name: int(name.rsplit("_", 1)[1]))
+    layers = [hidden[name] for name in names] + [params["mean"]]
+    out = [(np.asarray(layer["kernel"], np.float32), np.asarray(layer["bias"], np.float32)) for layer in layers]
+    for (k0, _), (k1, _) in zip(out[:-1], out[1:], strict=True):
+        if k0.shape[1] != k1.shape[0]:
+            raise ValueError(f"actor layers do not chain: {k0.shape} then {k1.shape}")
+    return out
+
+
+def export_actor(
+    path: str,
+    actor_params: dict,
+    obs_mean: np.ndarray,
+    obs_std: np.ndarray,
+    activation: str,
+    action_low: float | np.ndarray = -1.0,
+    action_high: float | np.ndarray = 1.0,
+    **provenance: Any,
+) -> dict[str, Any]:
+    """Write one seed's deterministic actor to `path`. Returns the metadata written.
+
+    actor_params: one seed's actor tree (see `actor_layers`); obs_mean, obs_std: [obs_size];
+    action_low / action_high: scalars or [action_size] (our envs all act in [-1, 1]);
+    provenance: JSON-able facts to record (env, algo, config_hash, seed, step, episode_length, ...).
+    """
+    layers = actor_layers(actor_params)
+    sizes = [int(layers[0][0].shape[0])] + [int(k.shape[1]) for k, _ in layers]
+    action_size = sizes[-1]
+    arrays = {"obs_mean": np.asarray(obs_mean), "obs_std": np.asarray(obs_std)}
+    for i, (kernel, bias) in enumerate(layers):
+        arrays[f"kernel_{i}"], arrays[f"bias_{i}"] = kernel, bias
+    meta = {
+        **provenance,
+        "sizes": sizes,
+        "activation": activation,
+        "output": "tanh",
+        "action_low": np.broadcast_to(np.asarray(action_low, float), (action_size,)).tolist(),
+        "action_high": np.broadcast_to(np.asarray(action_high, float), (action_size,)).tolist(),
+        "normalisation": "(obs - obs_mean) / obs_std",
+    }
+    return write_policy_file(path, meta, arrays)
+
+
+def _latest_per_seed(values: Any, n_seeds: int) -> list[float] | None:
+    """The latest evaluation's return per seed from `eval_returns_per_seed` ([S], or [evals, S])."""
+    if isinstance(values, dict):  # {seed or index: value}: keep the insertion order
+        values = list(values.values())
+    if isinstance(values, list) and values and isinstance(values[-1], list):
+        values = values[-1]
+    try:
+        row = [float(np.mean(v)) for v in values]  # a seed may hold its per-episode returns
+    except (TypeError, ValueError):
+        return None
+    return row if len(row) == n_seeds else None
+
+
+def choose_seed(run_dir: str, seeds: list[int], seed_index: int | None = None) -> tuple[int, str]:
+    """Which seed to export: `seed_index` if given, else the best by the run's latest evaluation
+    (`results.json`, key `eval_returns_per_seed`), else index 0. Returns (index, the reason)."""
+    if seed_index is not None:
+        if not 0 <= seed_index < len(seeds):
+            raise ValueError(f"seed={seed_index} is not an index into the run's seeds {seeds}")
+        return seed_index, f"seed index {seed_index} as asked"
+    path = os.path.join(run_dir, RESULTS_FILE)
+    if os.path.exists(path):
+        with open(path) as f:
+            results = json.load(f)
+        row = _latest_per_seed(results.get("eval_returns_per_seed"), len(seeds))
+        if row is not None:
+            best = int(np.argmax(row))
+            return best, f"best latest evaluation return {row[best]:.4g} (per seed: {[round(r, 4) for r in row]})"
+    return 0, f"seed index 0 (no usable eval_returns_per_seed in {RESULTS_FILE})"
+
+
+def export_run(run_dir: str, out: str, seed_index: int | None = None, step: int | None = None) -> dict[str, Any]:
+    """Restore a run's checkpoint (orbax) and export one seed's deterministic actor to `out`.
+
+    Returns the metadata written, with `chosen_because` saying why that seed.
+    """
+    from arc_jax.runs import load_run  # heavy (envs, orbax): only when a run is exported
+
+    run = load_run(run_dir, step)
+    seeds = [int(s) for s in run.info["seeds"]]
+    index, reason = choose_seed(run_dir, seeds, seed_index)
+    one = jax.tree_util.tree_map(lambda x: np.asarray(x[index]), run.state.agent.actor_params)
+    cfg = run.trainer.cfg
+    config_hash = run.info.get("config_hash", cfg.hash())
+    saved_hash = run.meta.get("config_hash", config_hash)
+    if saved_hash != config_hash:  # the weights must be described by the config they were trained with
+        raise ValueError(f"{run_dir}: run.json's config_hash {config_hash} differs from the checkpoint's {saved_hash}")
+    return export_actor(
+        out,
+        one,
+        np.asarray(run.state.obs_mean[index]),
+        np.asarray(run.state.obs_std[index]),
+        activation=cfg.activation,
+        env=run.info["env"],
+        algo=run.info["algo"],
+        config_hash=config_hash,
+        seed=seeds[index],
+        seed_index=index,
+        step=int(run.meta["step"]),
+        episode_length=run.trainer.episode_length,
+        hidden=list(cfg.hidden),
+        run_dir=os.path.abspath(run_dir),
+        chosen_because=reason,
+    )

@@ -1,0 +1,12 @@
+name: ant
+family: mujoco
+backend: mjx
+episode_length: 1000
+num_envs: 10           # vectorised; train_every and loops keep the paper's ratio of updates to env steps
+train_every: 1000
+loops: 100
+min_steps: 5000
+replay_size: 200000
+total_steps: 3000000
+expert_episodes: 1
+eval_every: 50000

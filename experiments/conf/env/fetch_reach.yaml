@@ -1,0 +1,11 @@
+name: fetch_reach
+family: fetch
+episode_length: null      # the env's own (20 reach, 30 push)
+num_envs: 1
+train_every: 20
+loops: 10
+min_steps: 100
+replay_size: 10000
+total_steps: 25000
+expert_episodes: 64
+eval_every: 2500

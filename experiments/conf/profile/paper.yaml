@@ -1,0 +1,3 @@
+# @package _global_
+# The SPEC's budgets: nothing changed.
+{}
