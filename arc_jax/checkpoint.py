@@ -18,6 +18,7 @@ import tempfile
 from typing import Any
 
 import jax
+import numpy as np
 import orbax.checkpoint as ocp
 
 CHECKPOINT_DIR = "checkpoints"
@@ -43,10 +44,21 @@ def write_json_atomic(path: str, payload: Any) -> None:
     os.replace(tmp, path)
 
 
+def _flat(tree) -> tuple[dict, list, object, list[str]]:
+    """The non-empty leaves by index (orbax refuses zero-size arrays, e.g. MJX's empty `act`),
+    all leaves, the treedef, and the leaf paths (a process-independent description of the tree)."""
+    with_path, treedef = jax.tree_util.tree_flatten_with_path(tree)
+    paths = [jax.tree_util.keystr(p) for p, _ in with_path]
+    leaves = [x for _, x in with_path]
+    return {str(i): x for i, x in enumerate(leaves) if np.size(x) > 0}, leaves, treedef, paths
+
+
 def save(run_dir: str, step: int, state, meta: dict, max_to_keep: int = 2) -> None:
     """Save `state` (any pytree of arrays) as checkpoint `step`, then its sidecar."""
+    payload, _, _, paths = _flat(state)
+    meta = {**meta, "leaf_paths": paths}
     with _manager(run_dir, max_to_keep) as manager:
-        manager.save(step, args=ocp.args.StandardSave(state))
+        manager.save(step, args=ocp.args.StandardSave(payload))
         manager.wait_until_finished()
         kept = set(manager.all_steps())
     folder = os.path.join(run_dir, CHECKPOINT_DIR)
@@ -80,13 +92,26 @@ def restore(run_dir: str, target, step: int | None = None):
     step = latest_step(run_dir) if step is None else step
     if step is None:
         raise CheckpointError(f"no checkpoint in {os.path.join(run_dir, CHECKPOINT_DIR)}")
-    abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, target)
-    try:
-        with _manager(run_dir) as manager:
-            state = manager.restore(step, args=ocp.args.StandardRestore(abstract))
-    except Exception as e:  # orbax raises several types for mismatched trees and shapes
+    meta = read_meta(run_dir, step)
+    payload, leaves, treedef, paths = _flat(target)
+    stored_paths = meta.get("leaf_paths", paths)
+    mismatch = None
+    if stored_paths != paths:
+        extra = sorted(set(stored_paths) - set(paths))[:3]
+        missing = sorted(set(paths) - set(stored_paths))[:3]
+        mismatch = f"its state has a different structure (only in the checkpoint: {extra}; only here: {missing})"
+    if mismatch is None:
+        abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, payload)
+        try:
+            with _manager(run_dir) as manager:
+                restored = manager.restore(step, args=ocp.args.StandardRestore(abstract))
+        except Exception as e:  # orbax raises several types for mismatched shapes
+            mismatch = f"{type(e).__name__}: {str(e).splitlines()[0]}"
+    if mismatch is not None:
         raise CheckpointError(
             f"checkpoint {step} in {run_dir} does not match this run's state "
-            f"(a different env, algorithm, network size or seed count?): {type(e).__name__}: {e}"
-        ) from e
-    return state, read_meta(run_dir, step)
+            f"(a different env, algorithm, network size or seed count?): {mismatch}"
+        )
+    full = [restored[str(i)] if str(i) in payload else np.zeros(np.shape(x), np.asarray(x).dtype)
+            for i, x in enumerate(leaves)]
+    return jax.tree_util.tree_unflatten(treedef, full), meta

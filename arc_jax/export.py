@@ -106,36 +106,97 @@ def choose_seed(run_dir: str, seeds: list[int], seed_index: int | None = None) -
     return 0, f"seed index 0 (no usable eval_returns_per_seed in {RESULTS_FILE})"
 
 
+def export_state(
+    out: str, trainer, state, index: int, info: dict[str, Any], step: int, **provenance: Any
+) -> dict[str, Any]:
+    """Export seed `index` of a trainer's state (leading [seeds] axis) to `out`; returns the metadata.
+
+    info: the run's description (run.json: env, algo, seeds, config_hash); step: the checkpoint's.
+    """
+    seeds = [int(s) for s in info["seeds"]]
+    one = jax.tree_util.tree_map(lambda x: np.asarray(x[index]), state.agent.actor_params)
+    cfg = trainer.cfg
+    return export_actor(
+        out,
+        one,
+        np.asarray(state.obs_mean[index]),
+        np.asarray(state.obs_std[index]),
+        activation=cfg.activation,
+        env=info["env"],
+        algo=info["algo"],
+        config_hash=info.get("config_hash", cfg.hash()),
+        seed=seeds[index],
+        seed_index=index,
+        step=int(step),
+        episode_length=int(trainer.episode_length),
+        hidden=list(cfg.hidden),
+        **provenance,
+    )
+
+
 def export_run(run_dir: str, out: str, seed_index: int | None = None, step: int | None = None) -> dict[str, Any]:
     """Restore a run's checkpoint (orbax) and export one seed's deterministic actor to `out`.
 
-    Returns the metadata written, with `chosen_because` saying why that seed.
+    seed_index: an index into the run's seeds (default: `choose_seed`); step: a checkpoint
+    (default: the latest). Returns the metadata written, with `chosen_because` saying why that seed.
     """
     from arc_jax.runs import load_run  # heavy (envs, orbax): only when a run is exported
 
     run = load_run(run_dir, step)
-    seeds = [int(s) for s in run.info["seeds"]]
-    index, reason = choose_seed(run_dir, seeds, seed_index)
-    one = jax.tree_util.tree_map(lambda x: np.asarray(x[index]), run.state.agent.actor_params)
-    cfg = run.trainer.cfg
-    config_hash = run.info.get("config_hash", cfg.hash())
+    index, reason = choose_seed(run_dir, [int(s) for s in run.info["seeds"]], seed_index)
+    config_hash = run.info.get("config_hash", run.trainer.cfg.hash())
     saved_hash = run.meta.get("config_hash", config_hash)
     if saved_hash != config_hash:  # the weights must be described by the config they were trained with
         raise ValueError(f"{run_dir}: run.json's config_hash {config_hash} differs from the checkpoint's {saved_hash}")
-    return export_actor(
-        out,
-        one,
-        np.asarray(run.state.obs_mean[index]),
-        np.asarray(run.state.obs_std[index]),
-        activation=cfg.activation,
-        env=run.info["env"],
-        algo=run.info["algo"],
-        config_hash=config_hash,
-        seed=seeds[index],
-        seed_index=index,
-        step=int(run.meta["step"]),
-        episode_length=run.trainer.episode_length,
-        hidden=list(cfg.hidden),
-        run_dir=os.path.abspath(run_dir),
-        chosen_because=reason,
+    return export_state(
+        out, run.trainer, run.state, index, run.info, run.meta["step"],
+        run_dir=os.path.abspath(run_dir), chosen_because=reason,
     )
+
+
+# ONNX operators for our activations, with flax's defaults (elu alpha 1, leaky_relu slope 0.01).
+ONNX_ACTIVATIONS = {"relu": ("Relu", {}), "tanh": ("Tanh", {}), "elu": ("Elu", {"alpha": 1.0}),
+                    "leaky_relu": ("LeakyRelu", {"alpha": 0.01})}
+
+
+def to_onnx(policy_file: str, out: str, opset: int = 17) -> None:
+    """Write an exported policy as an ONNX model: input 'obs' [batch, obs_size] float32 -> output
+    'action' [batch, action_size], the same function as `arc_jax.bridge.load_policy(policy_file)`.
+
+    Built from the checked policy file with the `onnx` package (optional; `pip install onnx`), not
+    jax2onnx, whose releases pin an older orbax than ours. The file's meta goes into the model's
+    metadata_props['arc_jax_meta'].
+    """
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+
+    from arc_jax.bridge.policy import read_policy_file
+
+    meta, arrays = read_policy_file(policy_file)
+    sizes, n = meta["sizes"], len(meta["sizes"]) - 1
+    low, high = np.asarray(meta["action_low"], np.float32), np.asarray(meta["action_high"], np.float32)
+    consts = {"obs_mean": arrays["obs_mean"], "obs_std": arrays["obs_std"],
+              "centre": (high + low) / 2, "half_range": (high - low) / 2}
+    consts.update({f"kernel_{i}": arrays[f"kernel_{i}"] for i in range(n)})
+    consts.update({f"bias_{i}": arrays[f"bias_{i}"] for i in range(n)})
+    op, attrs = ONNX_ACTIVATIONS[meta["activation"]]
+    nodes = [helper.make_node("Sub", ["obs", "obs_mean"], ["centred"]),
+             helper.make_node("Div", ["centred", "obs_std"], ["h0"])]
+    for i in range(n):  # MatMul + Add rather than Gemm: any leading batch shape, as in numpy
+        nodes.append(helper.make_node("MatMul", [f"h{i}", f"kernel_{i}"], [f"z{i}"]))
+        nodes.append(helper.make_node("Add", [f"z{i}", f"bias_{i}"], [f"pre{i}"]))
+        last = i == n - 1
+        nodes.append(helper.make_node("Tanh" if last else op, [f"pre{i}"], ["squashed" if last else f"h{i + 1}"],
+                                      **({} if last else attrs)))
+    nodes += [helper.make_node("Mul", ["squashed", "half_range"], ["scaled"]),
+              helper.make_node("Add", ["scaled", "centre"], ["action"])]
+    graph = helper.make_graph(
+        nodes, "arc_jax_policy",
+        [helper.make_tensor_value_info("obs", TensorProto.FLOAT, ["batch", sizes[0]])],
+        [helper.make_tensor_value_info("action", TensorProto.FLOAT, ["batch", sizes[-1]])],
+        initializer=[numpy_helper.from_array(np.asarray(v, np.float32), name) for name, v in consts.items()],
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", opset)], producer_name="arc-jax")
+    helper.set_model_props(model, {"arc_jax_meta": json.dumps(meta, sort_keys=True)})
+    onnx.checker.check_model(model, full_check=True)
+    onnx.save(model, out)

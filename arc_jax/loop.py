@@ -322,7 +322,8 @@ class Trainer:
             summary["train_episodes"] = jnp.sum(metrics["train_episodes"])
             summary["train_return"] = jnp.sum(metrics["train_return_sum"]) / jnp.maximum(summary["train_episodes"], 1)
         leaves = jax.tree_util.tree_leaves((state.agent, state.disc))
-        summary["finite"] = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves if jnp.issubdtype(x.dtype, jnp.floating)]))
+        finite = [jnp.all(jnp.isfinite(x)) for x in leaves if jnp.issubdtype(x.dtype, jnp.floating)]
+        summary["finite"] = jnp.all(jnp.stack(finite))
         return state, summary
 
     # -- compiled entry points ------------------------------------------------------------------

@@ -317,7 +317,8 @@ def train(run: RunSpec) -> dict:
             if evaluations % run.checkpoint_every == 0 or iteration == trainer.total_iterations:
                 checkpoint.save(
                     run.run_dir, iteration, jax.device_get(state),
-                    {"iteration": iteration, "history": history, "wall_clock_s": wall, "config_hash": info["config_hash"]},
+                    {"iteration": iteration, "history": history, "wall_clock_s": wall,
+                     "config_hash": info["config_hash"]},
                 )
             progress.set_postfix(ret=f"{record['eval_return_mean']:.3g}", refresh=False)
             progress.update(n * trainer.steps_per_iteration)

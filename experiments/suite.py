@@ -1,0 +1,72 @@
+"""Several algorithms on one env, then the paper-style table.
+
+    python -m experiments.suite env=fetch_reach algos=[arc_gail,gail] seeds=5 [out=DIR] [key=value ...]
+
+Each algorithm runs as `experiments.run` would, into `<out>/<algo>/`; `<out>/table.md` holds
+mean ± std over seeds per algorithm, the expert row and ranks. Other key=value arguments are
+passed to every run. A finished algorithm (results.json present) is not run again.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+
+from experiments.run import EXIT_BAD_INPUT, UsageError, _parse_value, compose, results_table, train
+
+PAPER_ORDER = (
+    "arc_f_max_rkl", "f_max_rkl", "naive_diff_f_max_rkl", "arc_gail", "gail", "naive_diff_gail", "bc",
+)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    args = dict(a.split("=", 1) for a in argv if "=" in a)
+    bad = [a for a in argv if "=" not in a]
+    if bad:
+        print(f"error: arguments are key=value pairs, got {bad}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    env = args.pop("env", "fetch_reach")
+    algos = _parse_value(args.pop("algos", "[arc_f_max_rkl,f_max_rkl,arc_gail,gail]"))
+    if isinstance(algos, str):
+        algos = [algos]
+    out = args.pop("out", os.path.join("runs", f"suite-{env}-{time.strftime('%Y%m%d-%H%M%S')}"))
+    rest = [f"{k}={v}" for k, v in args.items()]
+    try:  # check every run's arguments before starting the first
+        runs = [compose([f"env={env}", f"algo={a}", f"run_dir={os.path.join(out, a)}", *rest]) for a in algos]
+    except UsageError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    results, timing = [], {}
+    for run in runs:
+        done = os.path.join(run.run_dir, "results.json")
+        if os.path.exists(done):
+            with open(done) as f:
+                results.append(json.load(f))
+            continue
+        if os.path.exists(os.path.join(run.run_dir, "run.json")):
+            run.resume = True  # a suite killed mid-run continues that run
+        t = time.time()
+        try:
+            results.append(train(run))
+        except UsageError as e:
+            print(f"error: {e}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        timing[run.algo] = time.time() - t
+    table = results_table(sorted(results, key=_paper_rank))
+    os.makedirs(out, exist_ok=True)
+    with open(os.path.join(out, "table.md"), "w") as f:
+        f.write(table + "\n")
+    print(table)
+    print(f"\nwall clock per algorithm (s): {json.dumps({k: round(v, 1) for k, v in timing.items()})}; table in {out}")
+    return 0
+
+
+def _paper_rank(result: dict) -> int:
+    return PAPER_ORDER.index(result["algo"]) if result["algo"] in PAPER_ORDER else len(PAPER_ORDER)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
