@@ -27,7 +27,7 @@ import numpy as np
 CONF_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "conf")
 HYDRA_KEYS = (
     "seeds", "run_dir", "resume", "demo", "backend", "devices", "checkpoint_every", "progress",
-    "tensorboard", "eval_seed", "env", "algo", "profile",
+    "tensorboard", "eval_seed", "time_budget_s", "env", "algo", "profile",
 )
 QUICK_DEFAULT = ["profile=quick"]
 EXIT_BAD_INPUT, EXIT_NOT_FINITE = 2, 3
@@ -95,6 +95,7 @@ class RunSpec:
     progress: bool
     tensorboard: bool
     eval_seed: int
+    time_budget_s: float | None = None
     extra: dict = field(default_factory=dict)
 
 
@@ -185,6 +186,7 @@ def compose(argv: list[str]) -> RunSpec:
         progress=bool(raw["progress"]),
         tensorboard=bool(raw["tensorboard"]),
         eval_seed=int(raw["eval_seed"]),
+        time_budget_s=None if raw.get("time_budget_s") is None else float(raw["time_budget_s"]),
     )
 
 
@@ -322,6 +324,16 @@ def train(run: RunSpec) -> dict:
                 )
             progress.set_postfix(ret=f"{record['eval_return_mean']:.3g}", refresh=False)
             progress.update(n * trainer.steps_per_iteration)
+            if run.time_budget_s is not None and time.time() - t_start > run.time_budget_s:
+                # Stop at this evaluation point; a later resume=true (without the budget) goes on.
+                if not (evaluations % run.checkpoint_every == 0 or iteration == trainer.total_iterations):
+                    checkpoint.save(
+                        run.run_dir, iteration, jax.device_get(state),
+                        {"iteration": iteration, "history": history, "wall_clock_s": wall,
+                         "config_hash": info["config_hash"]},
+                    )
+                print(f"time budget of {run.time_budget_s:.0f} s reached at iteration {iteration}", file=sys.stderr)
+                break
     finally:
         progress.close()
         if writer is not None:
@@ -329,7 +341,7 @@ def train(run: RunSpec) -> dict:
 
     if last_eval is None:  # resumed a finished run: evaluate once more
         last_eval = trainer.evaluate(state, jax.random.fold_in(eval_key, iteration))
-    results = _results(run, trainer, info, history, last_eval)
+    results = _results(run, trainer, info, history, last_eval, iteration)
     checkpoint.write_json_atomic(os.path.join(run.run_dir, "results.json"), results)
     _plots(run, spec, demos, history, last_eval, info)
     table = results_table([results])
@@ -377,10 +389,10 @@ def _log(run: RunSpec, writer, record: dict, step: int) -> None:
                 writer.add_scalar(k, v, step)
 
 
-def _results(run: RunSpec, trainer, info: dict, history: list[dict], last_eval) -> dict:
+def _results(run: RunSpec, trainer, info: dict, history: list[dict], last_eval, iteration: int) -> dict:
     per_seed = np.asarray(last_eval["returns"]).mean(axis=1)
     wall = history[-1]["wall_clock_s"] if history else 0.0
-    env_steps = 0 if trainer.algo.learner == "bc" else trainer.total_iterations * trainer.steps_per_iteration
+    env_steps = 0 if trainer.algo.learner == "bc" else iteration * trainer.steps_per_iteration
     return {
         "env": run.env,
         "algo": run.algo,
@@ -394,6 +406,8 @@ def _results(run: RunSpec, trainer, info: dict, history: list[dict], last_eval) 
         "expert_return_std": info["expert_return_std"],
         "wall_clock_s": wall,
         "env_steps_per_s": env_steps / wall if wall > 0 else None,
+        "completed": iteration >= trainer.total_iterations,
+        "gradient_steps": int(history[-1]["gradient_steps"]) if history else 0,
         "device": _device_description(),
         "config_hash": info["config_hash"],
     }

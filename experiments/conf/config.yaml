@@ -17,3 +17,4 @@ checkpoint_every: 1    # evaluations between checkpoints
 progress: true
 tensorboard: true
 eval_seed: 12345
+time_budget_s: null    # stop at the first evaluation past this many seconds (resume later)
