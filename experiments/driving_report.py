@@ -1,0 +1,138 @@
+"""Every algorithm on the 1D driving toy from its demos: final true return and action error vs the expert.
+
+    python -m experiments.driving_report                 # all algorithms, 5000 env steps, seeds 0 and 1
+    python -m experiments.driving_report --algos arc_gail gail --steps 3000 --seeds 0
+
+The action error is the mean |a - expert(x)| along the deterministic evaluation trajectory (steps
+until the goal), so it measures whether the learned speed profile (fast far from the goal, slow
+near it) is the expert's. The helpers here are shared with the tests (tests/conftest.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+
+import jax
+import numpy as np
+
+from arc_jax.config import TrainConfig
+from arc_jax.demos import Demos, load_demos, save_demos
+from arc_jax.loop import Trainer, TrainState
+from envs import driving1d
+from envs.registry import EnvSpec, make_env
+
+ALGOS = ("gail", "f_max_rkl", "arc_gail", "arc_f_max_rkl", "naive_diff_gail", "naive_diff_f_max_rkl", "bc")
+
+# Small-budget settings for the toy (the SPEC's Fetch-like schedule, scaled to 10 vectorised envs).
+# alpha is small because the expert is deterministic and the action range [-1, 1] is wide compared
+# with the expert's speeds (0.1 - 0.2): a large entropy bonus would dominate a 0-to-200 reward scale.
+TOY_SETTINGS = dict(
+    hidden=(64, 64),
+    disc_hidden=(64, 64),
+    num_envs=10,
+    train_every=50,
+    loops=10,
+    min_steps=500,
+    batch_size=128,
+    alpha=0.01,
+    expert_episodes=4,
+    eval_episodes=2,
+)
+
+
+def make_expert_demos(path: str, episodes: int = 4) -> None:
+    """Roll out driving1d's expert (deterministic start x = 0) and write a demo file to `path`."""
+    horizon = driving1d.HORIZON
+    obs = np.zeros((episodes, horizon, 1), np.float32)
+    actions, next_obs = np.zeros_like(obs), np.zeros_like(obs)
+    dones = np.zeros((episodes, horizon), np.float32)
+    lengths = np.full((episodes,), horizon, np.int32)
+    returns = np.zeros((episodes,), np.float32)
+    for i in range(episodes):
+        x = np.float32(0.0)
+        for t in range(horizon):
+            a = np.float32(driving1d.expert_action(x))
+            x_next = np.float32(min(x + a, driving1d.GOAL))
+            obs[i, t, 0], actions[i, t, 0], next_obs[i, t, 0] = x, a, x_next
+            returns[i] += float(driving1d.reward_fn(obs[i, t], actions[i, t]))
+            x = x_next
+            if x_next >= driving1d.GOAL:
+                dones[i, t], lengths[i] = 1.0, t + 1
+                break
+    save_demos(path, obs=obs, actions=actions, next_obs=next_obs, dones=dones, returns=returns,
+               lengths=lengths, env="driving1d", source="envs.driving1d.expert_action rollout")
+
+
+def driving_demos(spec: EnvSpec, folder: str | None = None) -> Demos:
+    """The repo's demo file if it exists, else freshly rolled-out expert demos in `folder` (or a temp dir)."""
+    path = spec.demo_path
+    if not os.path.exists(path):
+        path = os.path.join(folder or tempfile.mkdtemp(), "driving1d.npz")
+        make_expert_demos(path)
+    return load_demos(path, spec.obs_size, spec.action_size, env=spec.name)
+
+
+def train(trainer: Trainer, state: TrainState) -> tuple[TrainState, dict]:
+    """Run the trainer's whole static plan; returns the final state and the last chunk's metrics."""
+    metrics: dict = {}
+    for mode, n in trainer.plan():
+        if mode == "pretrain":
+            state, _ = trainer.pretrain_disc(state)
+        else:
+            state, metrics = trainer.chunk(state, n, mode)
+    return state, jax.device_get(metrics)
+
+
+def action_error(evaluation: dict) -> np.ndarray:
+    """Mean |a - expert(x)| over the alive steps of each seed's first evaluation episode: [S]."""
+    x = np.asarray(evaluation["observations"])[..., 0]
+    a = np.asarray(evaluation["actions"])[..., 0]
+    alive = np.asarray(evaluation["alive"])
+    err = np.abs(a - np.asarray(driving1d.expert_action(x))) * alive
+    return err.sum(-1) / np.maximum(alive.sum(-1), 1.0)
+
+
+def run_algo(algo: str, steps: int, seeds: list[int], demos: Demos, spec: EnvSpec, **overrides) -> dict:
+    cfg = TrainConfig(algo, total_steps=steps, eval_every=steps, **{**TOY_SETTINGS, **overrides})
+    if algo == "bc":  # total_steps counts gradient steps for BC
+        cfg = cfg.replace(total_steps=1000, eval_every=1000)
+    trainer = Trainer(spec, cfg, demos)
+    start = time.time()
+    state, metrics = train(trainer, trainer.init(seeds))
+    evaluation = trainer.evaluate(state, jax.random.PRNGKey(1234))
+    returns = np.asarray(evaluation["returns"]).mean(-1)
+    return {
+        "algo": algo,
+        "returns": returns,
+        "action_error": action_error(evaluation),
+        "finite": bool(np.all(metrics["finite"])),
+        "seconds": time.time() - start,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--algos", nargs="+", default=list(ALGOS))
+    parser.add_argument("--steps", type=int, default=5000)
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
+    args = parser.parse_args()
+    spec = make_env("driving1d")
+    demos = driving_demos(spec)
+    print(f"demos: {demos.num_episodes} episodes, expert return {demos.returns.mean():.4f}")
+    print(f"settings: {TOY_SETTINGS}, env steps {args.steps} (bc: 1000 gradient steps), seeds {args.seeds}")
+    print("| algo | eval return (mean +- std over seeds) | action error vs expert | finite | seconds |")
+    print("| --- | --- | --- | --- | --- |")
+    for algo in args.algos:
+        r = run_algo(algo, args.steps, args.seeds, demos, spec)
+        print(
+            f"| {algo} | {r['returns'].mean():.3f} +- {r['returns'].std():.3f} | "
+            f"{r['action_error'].mean():.4f} +- {r['action_error'].std():.4f} | {r['finite']} | {r['seconds']:.0f} |",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,167 @@
+"""The command line: a tiny end-to-end run, kill and resume, bad input, NaN handling, suite and table."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from experiments import run as run_cli
+from experiments import suite as suite_cli
+from experiments import table as table_cli
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# Small networks and budgets: these tests check plumbing, not learning.
+TINY = ["hidden=[16,16]", "disc_hidden=[16,16]", "eval_episodes=2", "progress=false", "tensorboard=false"]
+TOY = ["env=driving1d", "num_envs=5", "train_every=50", "loops=2", "min_steps=100", "replay_size=2000", *TINY]
+RESULT_KEYS = {
+    "env", "algo", "seeds", "total_env_steps", "eval_return_mean", "eval_return_std", "eval_returns_per_seed",
+    "expert_return_mean", "wall_clock_s", "env_steps_per_s", "device",
+}
+
+
+def _env():
+    env = dict(os.environ)
+    env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
+    return env
+
+
+def _cli(args: list[str], **kwargs) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "experiments.run", *args], cwd=ROOT, env=_env(), capture_output=True, text=True,
+        timeout=600, **kwargs,
+    )
+
+
+def test_fetch_reach_run_writes_every_file(tmp_path):
+    run_dir = tmp_path / "reach"
+    argv = ["env=fetch_reach", "algo=arc_gail", "seeds=2", "total_steps=200", "eval_every=100", "loops=2",
+            "critic_steps=2", f"run_dir={run_dir}", *TINY]
+    assert run_cli.main(argv) == 0
+    for name in ("run.json", "metrics.jsonl", "curves.png", "actions.png", "results.json", "table.md"):
+        assert (run_dir / name).is_file(), name
+    assert any((run_dir / "checkpoints").iterdir())
+    results = json.loads((run_dir / "results.json").read_text())
+    assert RESULT_KEYS <= set(results)
+    assert results["env"] == "fetch_reach" and results["algo"] == "arc_gail" and results["seeds"] == [0, 1]
+    assert results["total_env_steps"] == 200
+    assert len(results["eval_returns_per_seed"]) == 2
+    assert results["eval_return_mean"] == pytest.approx(np.mean(results["eval_returns_per_seed"]), rel=1e-6)
+    assert results["eval_return_std"] == pytest.approx(np.std(results["eval_returns_per_seed"]), rel=1e-5, abs=1e-9)
+    assert results["expert_return_mean"] < 0  # the demos' return: -distance summed
+    lines = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    assert [x["env_steps"] for x in lines] == [100, 200]
+    info = json.loads((run_dir / "run.json").read_text())
+    assert info["config"]["critic_steps"] == 2 and info["config"]["actor_lr"] == 1e-4  # CLI over algo file
+
+
+def test_killed_run_resumes_to_the_same_numbers(tmp_path):
+    args = ["algo=arc_gail", "seeds=2", "total_steps=1500", "eval_every=250", "critic_steps=2", *TOY]
+    full = tmp_path / "full"
+    assert _cli([*args, f"run_dir={full}"]).returncode == 0
+
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "experiments.run", *args, f"run_dir={killed}"],
+        cwd=ROOT, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        ckpt = killed / "checkpoints"
+        if ckpt.is_dir() and any(n.startswith("meta-") for n in os.listdir(ckpt)):
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run finished before it could be killed; give it a longer budget"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (killed / "results.json").exists()
+
+    resumed = _cli([*args, f"run_dir={killed}", "resume=true"])
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    a = json.loads((full / "results.json").read_text())
+    b = json.loads((killed / "results.json").read_text())
+    assert b["eval_returns_per_seed"] == a["eval_returns_per_seed"]
+    steps_a = [json.loads(x)["eval_returns_per_seed"] for x in (full / "metrics.jsonl").read_text().splitlines()]
+    steps_b = [json.loads(x)["eval_returns_per_seed"] for x in (killed / "metrics.jsonl").read_text().splitlines()]
+    assert steps_b[-1] == steps_a[-1] and len(steps_a) == 7
+
+
+BAD_INPUTS = [
+    (["env=mars"], "unknown env 'mars'", "driving1d"),
+    (["algo=ppo"], "unknown algo 'ppo'", "arc_gail"),
+    (["env=driving1d", "algo=gail", "learning_rate=3"], "unknown setting 'learning_rate'", "actor_lr"),
+    (["env=driving1d", "algo=gail", "total_steps=lots"], "'total_steps' must be an integer", ""),
+    (["env=driving1d", "algo=gail", "hidden=wide"], "'hidden' must be a list of integers", ""),
+    (["env=fetch_reach", "algo=sarc"], "differentiable function of (obs, action)", "driving1d"),
+    (["env=driving1d", "algo=gail", "demo=/nonexistent/demos.npz"], "demo file not found", "experiments.expert"),
+    (["env=driving1d", "algo=gail", "train_every=7", "num_envs=2"], "multiple of num_envs", ""),
+    (["env=driving1d", "algo=gail", "disc_bn=sometimes"], "batch-norm mode", "running"),
+]
+
+
+@pytest.mark.parametrize("argv,message,choice", BAD_INPUTS)
+def test_bad_input_is_one_clear_line_and_writes_nothing(tmp_path, capsys, argv, message, choice):
+    run_dir = tmp_path / "run"
+    assert run_cli.main([*argv, f"run_dir={run_dir}"]) == run_cli.EXIT_BAD_INPUT
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ")
+    assert message in err[0] and choice in err[0]
+    assert not run_dir.exists()
+
+
+def test_bad_input_exit_code_from_the_shell(tmp_path):
+    out = _cli(["env=mars", f"run_dir={tmp_path / 'r'}"])
+    assert out.returncode == run_cli.EXIT_BAD_INPUT and "known envs" in out.stderr
+
+
+def test_wrong_demo_shape_is_refused(tmp_path, capsys):
+    bad = tmp_path / "bad.npz"
+    from arc_jax.demos import save_demos
+
+    save_demos(str(bad), obs=np.zeros((2, 5, 3)), actions=np.zeros((2, 5, 1)), next_obs=np.zeros((2, 5, 3)),
+               dones=np.zeros((2, 5)), returns=np.zeros(2), env="driving1d", source="test")
+    assert run_cli.main(["env=driving1d", "algo=gail", f"demo={bad}", f"run_dir={tmp_path / 'r'}"]) == 2
+    err = capsys.readouterr().err
+    assert "'obs' must have shape [2, 5, 1]" in err
+
+
+def test_resume_with_another_config_is_refused(tmp_path, capsys):
+    run_dir = tmp_path / "r"
+    args = ["algo=sac", "seeds=1", "total_steps=200", "eval_every=100", *TOY, f"run_dir={run_dir}"]
+    assert run_cli.main(args) == 0
+    assert run_cli.main([*args, "alpha=0.5", "resume=true"]) == run_cli.EXIT_BAD_INPUT
+    assert "cannot resume" in capsys.readouterr().err
+    assert run_cli.main(args) == run_cli.EXIT_BAD_INPUT  # an existing run is not overwritten
+
+
+def test_nan_stops_the_run_naming_seed_and_step_and_keeps_the_checkpoint(tmp_path, capsys):
+    run_dir = tmp_path / "nan"
+    # A NaN reward scale poisons the first critic step (the warm-up chunk before it is finite).
+    args = ["algo=sac", "seeds=2", "total_steps=400", "eval_every=100", "reward_scale=.nan", *TOY,
+            f"run_dir={run_dir}"]
+    assert run_cli.main(args) == run_cli.EXIT_NOT_FINITE
+    err = capsys.readouterr().err
+    assert "NaN or inf" in err and "seed(s) [0, 1]" in err and "env step 200" in err
+    from arc_jax import checkpoint
+
+    assert checkpoint.latest_step(str(run_dir)) == 2  # the warm-up chunk's, still restorable
+    assert not (run_dir / "results.json").exists()
+
+
+def test_suite_and_table(tmp_path, capsys):
+    out = tmp_path / "suite"
+    args = ["env=driving1d", "algos=[bc,gail]", "seeds=2", f"out={out}", "total_steps=200", "eval_every=100",
+            *TOY[1:]]
+    assert suite_cli.main(args) == 0
+    table = (out / "table.md").read_text()
+    assert "| expert |" in table and "| gail |" in table and "| bc |" in table
+    assert table.index("| gail |") < table.index("| bc |")  # the paper's row order
+    capsys.readouterr()
+    assert table_cli.main([str(out / "gail"), str(out / "bc")]) == 0
+    assert "| gail |" in capsys.readouterr().out
