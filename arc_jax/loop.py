@@ -188,18 +188,23 @@ class Trainer:
 
     # -- acting -----------------------------------------------------------------------------
     def _act(self, state: TrainState, random_actions: bool):
-        """`train_every / num_envs` vectorised env steps; transitions go into the buffer at once."""
+        """`train_every / num_envs` vectorised env steps; transitions go into the buffer at once.
+
+        One fresh reset state per env is drawn per iteration (not per step: an MJX reset costs about
+        a step) and used by any env whose episode ends during the iteration.
+        """
         n_steps = self.cfg.train_every // self.cfg.num_envs
         act_dim = self.spec.action_size
+        rng, k_steps, k_reset = jax.random.split(state.rng, 3)
+        fresh = jax.vmap(self.env.reset)(jax.random.split(k_reset, self.cfg.num_envs))
 
         def env_step(carry, key):
             env_state, episode_step, episode_return = carry
-            k_act, k_reset = jax.random.split(key)
             obs = env_state.obs
             if random_actions:
-                action = jax.random.uniform(k_act, (self.cfg.num_envs, act_dim), minval=-1.0, maxval=1.0)
+                action = jax.random.uniform(key, (self.cfg.num_envs, act_dim), minval=-1.0, maxval=1.0)
             else:
-                action = self.agent.act(state.agent.actor_params, self.normalise(state, obs), k_act)
+                action = self.agent.act(state.agent.actor_params, self.normalise(state, obs), key)
             next_state = jax.vmap(self.env.step)(env_state, action)
             episode_step = episode_step + 1
             episode_return = episode_return + next_state.reward
@@ -207,17 +212,15 @@ class Trainer:
             # A time-limit end is not a terminal: it is stored with done = 0 and only resets.
             ended = (terminal > 0) | (episode_step >= self.episode_length)
             transition = Transition(obs, action, next_state.reward, next_state.obs, terminal)
-            fresh = jax.vmap(self.env.reset)(jax.random.split(k_reset, self.cfg.num_envs))
             env_state = _tree_where(ended, fresh, next_state)
             finished = (jnp.sum(jnp.where(ended, episode_return, 0.0)), jnp.sum(ended))
             episode_step = jnp.where(ended, 0, episode_step)
             episode_return = jnp.where(ended, 0.0, episode_return)
             return (env_state, episode_step, episode_return), (transition, finished)
 
-        rng, key = jax.random.split(state.rng)
         carry = (state.env_state, state.episode_step, state.episode_return)
         carry, (transitions, (return_sum, count)) = jax.lax.scan(
-            env_step, carry, jax.random.split(key, n_steps)
+            env_step, carry, jax.random.split(k_steps, n_steps)
         )
         flat = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), transitions)
         state = state.replace(

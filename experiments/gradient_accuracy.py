@@ -57,6 +57,8 @@ from envs.driving1d import HORIZON, agent_policy, reward_fn, transition
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 
+from experiments.args import parse_overrides
+
 X_RANGE = (0.0, 1.0)
 A_RANGE = (-1.0, 1.0)
 GAMMA = 0.99
@@ -79,15 +81,6 @@ DEFAULTS: dict[str, Any] = {
 }
 
 
-def parse_overrides(argv: list[str], defaults: dict[str, Any]) -> dict[str, Any]:
-    """`key=value` command-line overrides, cast to the type of the default."""
-    config = dict(defaults)
-    for arg in argv:
-        key, sep, value = arg.partition("=")
-        if not sep or key not in config:
-            raise SystemExit(f"unknown argument {arg!r}; expected key=value with key in {sorted(config)}")
-        config[key] = type(config[key])(value)
-    return config
 
 
 # ----------------------------------------------------------------------------- ground truth

@@ -32,18 +32,11 @@ from arc_jax.tabular import (
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 
+from experiments.args import parse_overrides
+
 DEFAULTS: dict[str, Any] = {"out": "runs/analyses", "gamma": 0.9, "size": 4}
 
 
-def parse_overrides(argv: list[str], defaults: dict[str, Any]) -> dict[str, Any]:
-    """`key=value` command-line overrides, cast to the type of the default."""
-    config = dict(defaults)
-    for arg in argv:
-        key, sep, value = arg.partition("=")
-        if not sep or key not in config:
-            raise SystemExit(f"unknown argument {arg!r}; expected key=value with key in {sorted(config)}")
-        config[key] = type(config[key])(value)
-    return config
 
 
 def run_gridworld(size: int = 4, gamma: float = 0.9) -> tuple[TabularMDP, int, int, dict[str, PIResult]]:

@@ -32,6 +32,8 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 
+from experiments.args import parse_overrides
+
 DEFAULTS: dict[str, Any] = {
     "out": "runs/analyses",
     "n_samples": 200_000,
@@ -42,15 +44,6 @@ DEFAULTS: dict[str, Any] = {
 }
 
 
-def parse_overrides(argv: list[str], defaults: dict[str, Any]) -> dict[str, Any]:
-    """`key=value` command-line overrides, cast to the type of the default."""
-    config = dict(defaults)
-    for arg in argv:
-        key, sep, value = arg.partition("=")
-        if not sep or key not in config:
-            raise SystemExit(f"unknown argument {arg!r}; expected key=value with key in {sorted(config)}")
-        config[key] = type(config[key])(value)
-    return config
 
 
 def net_snr_formula(snr_c: np.ndarray, s_r: float, s_c: float, s_rc: float) -> np.ndarray:

@@ -24,20 +24,13 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen first)
 
+from experiments.args import parse_overrides
+
 DOMAIN = (-2.0, 2.0)
 FLOAT_TOL = 1e-6
 DEFAULTS: dict[str, Any] = {"out": "runs/analyses", "eps": 0.05, "big_d": 5.0, "x0": 0.5, "n_grid": 400_001}
 
 
-def parse_overrides(argv: list[str], defaults: dict[str, Any]) -> dict[str, Any]:
-    """`key=value` command-line overrides, cast to the type of the default."""
-    config = dict(defaults)
-    for arg in argv:
-        key, sep, value = arg.partition("=")
-        if not sep or key not in config:
-            raise SystemExit(f"unknown argument {arg!r}; expected key=value with key in {sorted(config)}")
-        config[key] = type(config[key])(value)
-    return config
 
 
 def f(x: jax.Array) -> jax.Array:
