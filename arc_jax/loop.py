@@ -124,7 +124,7 @@ class Trainer:
         if algo.reward_source == "env_fn" and spec.reward_fn is None:
             raise ConfigError(
                 f"algo '{algo.name}' needs a reward that is a differentiable function of (obs, action); "
-                f"env '{spec.name}' has none (envs with one: driving1d)"
+                f"env '{spec.name}' has none (envs with one: driving1d, driving1d_fixed)"
             )
         if algo.imitation and demos is None:
             raise ConfigError(f"algo '{algo.name}' learns from demonstrations: give a demo file")
@@ -184,7 +184,9 @@ class Trainer:
     def init(self, seeds: Sequence[int]) -> TrainState:
         """A TrainState per seed, stacked on a leading [len(seeds)] axis."""
         keys = jnp.stack([jax.random.PRNGKey(int(s)) for s in seeds])
-        return jax.jit(jax.vmap(self._init_one))(keys)
+        if "init" not in self._compiled:
+            self._compiled["init"] = jax.jit(jax.vmap(self._init_one))
+        return self._compiled["init"](keys)
 
     # -- acting -----------------------------------------------------------------------------
     def _act(self, state: TrainState, random_actions: bool):

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import jax
 from brax.envs.base import Env
@@ -12,7 +12,7 @@ from brax.envs.base import Env
 DEMO_DIR = os.path.join(os.path.dirname(__file__), "demos")
 BRAX_TASKS = ("ant", "walker2d", "halfcheetah", "hopper")
 FETCH_TASKS = ("fetch_reach", "fetch_push")
-KNOWN_ENVS = BRAX_TASKS + FETCH_TASKS + ("driving1d",)
+KNOWN_ENVS = BRAX_TASKS + FETCH_TASKS + ("driving1d", "driving1d_fixed")
 
 
 @dataclass(frozen=True)
@@ -53,13 +53,14 @@ class UnknownEnvError(ValueError):
 
 def make_env(name: str, backend: str | None = None, episode_length: int | None = None) -> EnvSpec:
     """Resolve an env name. backend: the Brax physics backend for the Mujoco tasks (default 'mjx')."""
-    if name == "driving1d":
+    if name in ("driving1d", "driving1d_fixed"):
         from envs import driving1d
 
+        # driving1d_fixed: the same toy without termination at the goal, for imitation (envs/driving1d.py).
         return EnvSpec(
             name=name,
-            env=driving1d.Driving1D(),
-            episode_length=episode_length or driving1d.HORIZON,
+            env=driving1d.Driving1D(terminate_at_goal=name == "driving1d"),
+            episode_length=episode_length or (driving1d.HORIZON if name == "driving1d" else driving1d.FIXED_HORIZON),
             family="toy",
             reward_fn=driving1d.reward_fn,
             expert=lambda obs: driving1d.expert_action(obs),

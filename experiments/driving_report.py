@@ -1,11 +1,14 @@
 """Every algorithm on the 1D driving toy from its demos: final true return and action error vs the expert.
 
-    python -m experiments.driving_report                 # all algorithms, 5000 env steps, seeds 0 and 1
+    python -m experiments.driving_report                 # all algorithms on driving1d_fixed, 5000 env steps, seeds 0 1
     python -m experiments.driving_report --algos arc_gail gail --steps 3000 --seeds 0
+    python -m experiments.driving_report --env driving1d # the SPEC's terminating toy (GAIL variants rush the goal)
 
-The action error is the mean |a - expert(x)| along the deterministic evaluation trajectory (steps
-until the goal), so it measures whether the learned speed profile (fast far from the goal, slow
-near it) is the expert's. The helpers here are shared with the tests (tests/conftest.py).
+The imitation report runs on `driving1d_fixed` (no termination at the goal, 12 steps; envs/driving1d.py
+says why) with FIXED_TOY_SETTINGS. The action error is the mean |a - expert(x)| along the deterministic
+evaluation trajectory over the steps until the goal (x < 1), so it measures whether the learned speed
+profile (fast far from the goal, slow near it) is the expert's. The helpers here are shared with the
+tests (tests/conftest.py, tests/test_ail.py).
 """
 
 from __future__ import annotations
@@ -41,11 +44,21 @@ TOY_SETTINGS = dict(
     expert_episodes=4,
     eval_episodes=2,
 )
+# On driving1d_fixed, the discriminator's reward uses its running batch-norm statistics: in 'batch' mode
+# the reward of a policy batch is normalised by that batch's own statistics, so shifting every action
+# of the batch towards the expert barely changes it. Measured, ARC-GAIL, 5000 env steps, seeds 0 and 1,
+# action error on the approach: 0.20 / 0.17 in 'batch' mode, 0.014 / 0.029 in 'running' mode
+# (horizon 50: 0.48 / 0.45 and 0.13 / 0.22).
+FIXED_TOY_SETTINGS = dict(TOY_SETTINGS, disc_bn="running")
 
 
-def make_expert_demos(path: str, episodes: int = 4) -> None:
-    """Roll out driving1d's expert (deterministic start x = 0) and write a demo file to `path`."""
-    horizon = driving1d.HORIZON
+def make_expert_demos(path: str, episodes: int = 4, terminate_at_goal: bool = True) -> None:
+    """Roll out driving1d's expert (deterministic start x = 0) and write a demo file to `path`.
+
+    terminate_at_goal: True for `driving1d` (episodes end at the goal, done = 1), False for
+    `driving1d_fixed` (the car stays at the goal until the horizon, never done).
+    """
+    horizon = driving1d.HORIZON if terminate_at_goal else driving1d.FIXED_HORIZON
     obs = np.zeros((episodes, horizon, 1), np.float32)
     actions, next_obs = np.zeros_like(obs), np.zeros_like(obs)
     dones = np.zeros((episodes, horizon), np.float32)
@@ -59,19 +72,20 @@ def make_expert_demos(path: str, episodes: int = 4) -> None:
             obs[i, t, 0], actions[i, t, 0], next_obs[i, t, 0] = x, a, x_next
             returns[i] += float(driving1d.reward_fn(obs[i, t], actions[i, t]))
             x = x_next
-            if x_next >= driving1d.GOAL:
+            if terminate_at_goal and x_next >= driving1d.GOAL:
                 dones[i, t], lengths[i] = 1.0, t + 1
                 break
+    env = "driving1d" if terminate_at_goal else "driving1d_fixed"
     save_demos(path, obs=obs, actions=actions, next_obs=next_obs, dones=dones, returns=returns,
-               lengths=lengths, env="driving1d", source="envs.driving1d.expert_action rollout")
+               lengths=lengths, env=env, source="envs.driving1d.expert_action rollout")
 
 
 def driving_demos(spec: EnvSpec, folder: str | None = None) -> Demos:
     """The repo's demo file if it exists, else freshly rolled-out expert demos in `folder` (or a temp dir)."""
     path = spec.demo_path
     if not os.path.exists(path):
-        path = os.path.join(folder or tempfile.mkdtemp(), "driving1d.npz")
-        make_expert_demos(path)
+        path = os.path.join(folder or tempfile.mkdtemp(), f"{spec.name}.npz")
+        make_expert_demos(path, terminate_at_goal=spec.name == "driving1d")
     return load_demos(path, spec.obs_size, spec.action_size, env=spec.name)
 
 
@@ -87,16 +101,19 @@ def train(trainer: Trainer, state: TrainState) -> tuple[TrainState, dict]:
 
 
 def action_error(evaluation: dict) -> np.ndarray:
-    """Mean |a - expert(x)| over the alive steps of each seed's first evaluation episode: [S]."""
+    """Mean |a - expert(x)| over the alive steps before the goal (x < 1) of each seed's first evaluation
+    episode: [S]. On driving1d these are all the alive steps; on driving1d_fixed the steps spent at the
+    goal afterwards are left out, so a policy that rushes the goal in one step scores |1 - 0.2| = 0.8."""
     x = np.asarray(evaluation["observations"])[..., 0]
     a = np.asarray(evaluation["actions"])[..., 0]
-    alive = np.asarray(evaluation["alive"])
-    err = np.abs(a - np.asarray(driving1d.expert_action(x))) * alive
-    return err.sum(-1) / np.maximum(alive.sum(-1), 1.0)
+    counted = np.asarray(evaluation["alive"]) * (x < driving1d.GOAL)
+    err = np.abs(a - np.asarray(driving1d.expert_action(x))) * counted
+    return err.sum(-1) / np.maximum(counted.sum(-1), 1.0)
 
 
 def run_algo(algo: str, steps: int, seeds: list[int], demos: Demos, spec: EnvSpec, **overrides) -> dict:
-    cfg = TrainConfig(algo, total_steps=steps, eval_every=steps, **{**TOY_SETTINGS, **overrides})
+    settings = TOY_SETTINGS if spec.name == "driving1d" else FIXED_TOY_SETTINGS
+    cfg = TrainConfig(algo, total_steps=steps, eval_every=steps, **{**settings, **overrides})
     if algo == "bc":  # total_steps counts gradient steps for BC
         cfg = cfg.replace(total_steps=1000, eval_every=1000)
     trainer = Trainer(spec, cfg, demos)
@@ -118,11 +135,14 @@ def main() -> None:
     parser.add_argument("--algos", nargs="+", default=list(ALGOS))
     parser.add_argument("--steps", type=int, default=5000)
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1])
+    parser.add_argument("--env", default="driving1d_fixed", choices=["driving1d_fixed", "driving1d"])
     args = parser.parse_args()
-    spec = make_env("driving1d")
+    spec = make_env(args.env)
     demos = driving_demos(spec)
-    print(f"demos: {demos.num_episodes} episodes, expert return {demos.returns.mean():.4f}")
-    print(f"settings: {TOY_SETTINGS}, env steps {args.steps} (bc: 1000 gradient steps), seeds {args.seeds}")
+    settings = TOY_SETTINGS if spec.name == "driving1d" else FIXED_TOY_SETTINGS
+    print(f"env {spec.name} (horizon {spec.episode_length}), demos: {demos.num_episodes} episodes, "
+          f"expert return {demos.returns.mean():.4f}")
+    print(f"settings: {settings}, env steps {args.steps} (bc: 1000 gradient steps), seeds {args.seeds}")
     print("| algo | eval return (mean +- std over seeds) | action error vs expert | finite | seconds |")
     print("| --- | --- | --- | --- | --- |")
     for algo in args.algos:

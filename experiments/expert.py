@@ -24,6 +24,7 @@ CONTROLLERS = {
     "fetch_reach": "envs.fetch.reach_expert",
     "fetch_push": "envs.fetch.push_expert",
     "driving1d": "envs.driving1d.expert_action",
+    "driving1d_fixed": "envs.driving1d.expert_action",
 }
 
 

@@ -18,7 +18,8 @@ from arc_jax.learner import AgentConfig, make_agent
 from arc_jax.loop import Trainer
 from arc_jax.networks import LOG_STD_MIN, MLPDiscriminator, make_discriminator
 from arc_jax.types import Transition
-from experiments.driving_report import ALGOS, TOY_SETTINGS, action_error, train
+from envs.registry import make_env
+from experiments.driving_report import ALGOS, FIXED_TOY_SETTINGS, TOY_SETTINGS, action_error, driving_demos, train
 
 
 def _fixed_batches(n: int = 128, dim: int = 3):
@@ -207,13 +208,26 @@ def test_every_algorithm_trains_without_nan(algo, toy_algorithm_runs):
         assert all(moved)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="driving1d ends the episode at the goal and log D < 0 at every step, so every GAIL variant is "
-    "paid to end episodes early (it learns a ~ 1, goal in 2 steps) instead of the expert's 7-step profile; "
-    "reported to the lead (termination bias), not a learner bug",
-)
-def test_arc_gail_learns_the_expert_action_profile(toy_algorithm_runs):
-    arc, gail = toy_algorithm_runs["arc_gail"]["error"], toy_algorithm_runs["gail"]["error"]
-    print(f"mean |a - expert(x)| along the evaluation trajectory: arc_gail {arc}, gail {gail}")
+@pytest.fixture(scope="module")
+def fixed_horizon_runs(tmp_path_factory):
+    """arc_gail and gail on driving1d_fixed (no termination at the goal: on driving1d, log D < 0 at every
+    step pays every GAIL variant to rush the goal; envs/driving1d.py), seeds 0 and 1, 5000 env steps."""
+    spec = make_env("driving1d_fixed")
+    demos = driving_demos(spec, str(tmp_path_factory.mktemp("fixed_demos")))
+    errors = {}
+    for algo in ("arc_gail", "gail"):
+        cfg = TrainConfig(algo, **dict(FIXED_TOY_SETTINGS, total_steps=5000, eval_every=5000))
+        trainer = Trainer(spec, cfg, demos)
+        state, metrics = train(trainer, trainer.init([0, 1]))
+        evaluation = trainer.evaluate(state, jax.random.PRNGKey(11))
+        assert bool(np.all(metrics["finite"])) and np.all(np.isfinite(evaluation["returns"]))
+        errors[algo] = action_error(evaluation)
+    return errors
+
+
+def test_arc_gail_learns_the_expert_action_profile(fixed_horizon_runs):
+    # Measured (seeds 0-3): arc_gail 0.006 - 0.029, gail 0.51 - 0.83 (it drives a ~ 1 to the goal).
+    # An ARC actor that stopped differentiating the reward is a GAIL actor and fails the bound.
+    arc, gail = fixed_horizon_runs["arc_gail"], fixed_horizon_runs["gail"]
+    print(f"mean |a - expert(x)| before the goal on driving1d_fixed: arc_gail {arc}, gail {gail}")
     assert np.all(arc < 0.05), (arc, gail)

@@ -31,6 +31,7 @@ SIZES = {
     "fetch_reach": (2, 2),
     "fetch_push": (4, 2),
     "driving1d": (1, 1),
+    "driving1d_fixed": (1, 1),
 }
 BRAX_STEPS = 3
 
@@ -159,7 +160,7 @@ def test_zero_action_leaves_block_in_place():
     np.testing.assert_allclose(rewards, rewards[:, :1].repeat(r.steps, 1), atol=1e-3)
 
 
-@pytest.mark.parametrize("name", ["fetch_reach", "fetch_push", "driving1d"])
+@pytest.mark.parametrize("name", ["fetch_reach", "fetch_push", "driving1d", "driving1d_fixed"])
 def test_shipped_demos_load(name: str):
     spec = make_env(name)
     demos = load_demos(spec.demo_path, spec.obs_size, spec.action_size, env=name)

@@ -1,0 +1,11 @@
+name: driving1d_fixed
+family: toy
+episode_length: 12
+num_envs: 10
+train_every: 50
+loops: 10
+min_steps: 500
+replay_size: 20000
+total_steps: 5000
+expert_episodes: 64
+eval_every: 1000
