@@ -33,11 +33,32 @@ def seed_sharding(devices: list) -> NamedSharding:
 
 
 def place_on_devices(state, devices=1):
-    """Put a seed-stacked pytree on `devices`, split along its leading (seed) axis."""
+    """Put a seed-stacked TrainState on `devices`.
+
+    Seeds are split along the leading axis when their count is a multiple of the device count.
+    Otherwise (e.g. one seed) the vectorised environments are split instead: the env states
+    (axis 1, [seeds, num_envs, ...]) are sharded and everything else is replicated; XLA then
+    steps each device's envs locally and gathers their transitions into the replicated buffer.
+    """
     devs = resolve_devices(devices)
     if len(devs) == 1:
         return jax.device_put(state, devs[0])
     seeds = jax.tree_util.tree_leaves(state)[0].shape[0]
-    if seeds % len(devs):
-        raise ValueError(f"{seeds} seeds cannot be split evenly over {len(devs)} devices; use a multiple")
-    return jax.device_put(state, seed_sharding(devs))
+    if seeds % len(devs) == 0:
+        return jax.device_put(state, seed_sharding(devs))
+    env_state = getattr(state, "env_state", None)
+    num_envs = jax.tree_util.tree_leaves(env_state)[0].shape[1] if env_state is not None else 0
+    if not num_envs or num_envs % len(devs):
+        raise ValueError(
+            f"{seeds} seed(s) and {num_envs} envs cannot be split evenly over {len(devs)} devices; "
+            "use a multiple of the device count for seeds or for num_envs"
+        )
+    mesh = Mesh(np.array(devs), ("envs",))
+    replicated = NamedSharding(mesh, PartitionSpec())
+    by_env = NamedSharding(mesh, PartitionSpec(None, "envs"))
+    placed = jax.device_put(state, replicated)
+    return placed.replace(
+        env_state=jax.device_put(state.env_state, by_env),
+        episode_step=jax.device_put(state.episode_step, by_env),
+        episode_return=jax.device_put(state.episode_return, by_env),
+    )

@@ -28,6 +28,22 @@ for devices in (1, 4):
     ev = trainer.evaluate(state, jax.random.PRNGKey(3))
     out[devices] = {"returns": np.asarray(ev["returns"]).tolist(), "devices_used": len(shards),
                     "kernel": np.asarray(state.agent.actor_params["params"]["mean"]["kernel"]).tolist()}
+one_seed = {}
+for devices in (1, 4):
+    trainer = Trainer(make_env("driving1d"), cfg.replace(num_envs=4, train_every=40))
+    state = place_on_devices(trainer.init([7]), devices)
+    for mode, n in trainer.plan():
+        state = trainer.pretrain_disc(state)[0] if mode == "pretrain" else trainer.chunk(state, n, mode)[0]
+    shards = {str(s.device) for s in state.env_state.obs.addressable_shards}
+    ev = trainer.evaluate(state, jax.random.PRNGKey(3))
+    one_seed[devices] = {"returns": np.asarray(ev["returns"]).tolist(), "devices_used": len(shards),
+                         "kernel": np.asarray(state.agent.actor_params["params"]["mean"]["kernel"]).tolist()}
+out["one_seed"] = one_seed
+try:
+    place_on_devices(Trainer(make_env("driving1d"), cfg).init([0, 1, 2]), 4)  # 3 seeds, 5 envs, 4 devices
+    out["uneven"] = "accepted"
+except ValueError as e:
+    out["uneven"] = str(e)
 print("RESULT " + json.dumps(out))
 """
 
@@ -48,6 +64,12 @@ def test_four_devices_match_one():
     np.testing.assert_allclose(four["returns"], one["returns"], rtol=1e-5, atol=1e-5)
     np.testing.assert_allclose(four["kernel"], one["kernel"], rtol=1e-5, atol=1e-6)
     assert len({round(r[0], 4) for r in one["returns"]}) > 1  # the seeds differ, so the match is not trivial
+    assert "cannot be split evenly" in out["uneven"]
+    # One seed: its 4 envs are split over the 4 devices instead.
+    one_env, four_env = out["one_seed"]["1"], out["one_seed"]["4"]
+    assert four_env["devices_used"] == 4
+    np.testing.assert_allclose(four_env["returns"], one_env["returns"], rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(four_env["kernel"], one_env["kernel"], rtol=1e-4, atol=1e-5)
 
 
 def test_uneven_split_is_refused():
