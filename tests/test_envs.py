@@ -170,3 +170,18 @@ def test_shipped_demos_load(name: str):
     if name == "driving1d":
         ends = demos.dones[np.arange(64), demos.lengths - 1]
         np.testing.assert_array_equal(ends, 1.0)  # each episode ends at the goal
+
+
+@pytest.mark.parametrize("name", ["hopper", "walker2d", "halfcheetah", "ant"])
+def test_shipped_mujoco_demos_and_experts_load(name: str):
+    """The SAC experts' demos fit their env and say where they came from; the policy file loads."""
+    from arc_jax.bridge import load_policy
+
+    spec = make_env(name)
+    demos = load_demos(spec.demo_path, spec.obs_size, spec.action_size, env=name)
+    assert demos.num_episodes >= 16 and demos.obs.shape[1] == 1000
+    assert "SAC expert" in demos.metadata["source"]
+    assert np.isfinite(demos.metadata["expert_deterministic_return_mean"])
+    policy = load_policy(os.path.join(os.path.dirname(spec.demo_path), "..", "experts", f"{name}.npz"))
+    action = policy(demos.obs[0, 0])
+    assert action.shape == (spec.action_size,) and np.all(np.abs(action) <= 1.0)
