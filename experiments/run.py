@@ -193,6 +193,7 @@ def compose(argv: list[str]) -> RunSpec:
 # -- building the run (all checks before anything is written) --------------------------------------
 def prepare(run: RunSpec):
     """Env, demos, trainer and run.json contents; raises UsageError for any impossible combination."""
+    from arc_jax.algorithms import get_algorithm
     from arc_jax.demos import DemoError, load_demos
     from arc_jax.loop import ConfigError, Trainer
     from envs.registry import make_env
@@ -201,7 +202,7 @@ def prepare(run: RunSpec):
         spec = make_env(run.env, backend=run.backend, episode_length=run.config.episode_length)
     except ValueError as e:
         raise UsageError(str(e)) from e
-    algo = __import__("arc_jax.algorithms", fromlist=["get_algorithm"]).get_algorithm(run.algo)
+    algo = get_algorithm(run.algo)
     demo_path, demos = None, None
     if algo.imitation or run.demo:
         demo_path = os.path.abspath(run.demo or spec.demo_path)
@@ -269,6 +270,10 @@ def train(run: RunSpec) -> dict:
         if checkpoint.latest_step(run.run_dir) is not None:
             state, meta = checkpoint.restore(run.run_dir, state)
             start_iteration, history, wall_before = meta["iteration"], meta["history"], meta["wall_clock_s"]
+        # The metrics file restarts from the checkpoint's history: evaluations logged after the last
+        # checkpoint by the killed process are redone, not duplicated.
+        with open(os.path.join(run.run_dir, "metrics.jsonl"), "w") as f:
+            f.writelines(json.dumps(record) + "\n" for record in history)
     else:
         if os.path.exists(run_path):
             raise UsageError(f"{run.run_dir} already holds a run; pass resume=true to continue it or another run_dir")

@@ -89,7 +89,7 @@ def test_killed_run_resumes_to_the_same_numbers(tmp_path):
     assert b["eval_returns_per_seed"] == a["eval_returns_per_seed"]
     steps_a = [json.loads(x)["eval_returns_per_seed"] for x in (full / "metrics.jsonl").read_text().splitlines()]
     steps_b = [json.loads(x)["eval_returns_per_seed"] for x in (killed / "metrics.jsonl").read_text().splitlines()]
-    assert steps_b[-1] == steps_a[-1] and len(steps_a) == 7
+    assert steps_b == steps_a and len(steps_a) == 7  # every evaluation, none duplicated
 
 
 BAD_INPUTS = [
