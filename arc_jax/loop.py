@@ -23,6 +23,7 @@ from collections.abc import Sequence
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optax
 from flax import struct
 
 from arc_jax import buffer as replay
@@ -305,7 +306,7 @@ class Trainer:
 
         value, grads = jax.value_and_grad(loss)(agent.actor_params)
         updates, opt_state = self.agent.actor_opt.update(grads, agent.actor_opt_state, agent.actor_params)
-        params = jax.tree_util.tree_map(jnp.add, agent.actor_params, updates)
+        params = optax.apply_updates(agent.actor_params, updates)
         agent = agent.replace(actor_params=params, actor_opt_state=opt_state, steps=agent.steps + 1)
         return state.replace(agent=agent, iterations=state.iterations + 1), {"bc_loss": value}
 
