@@ -20,7 +20,7 @@ def rollout(
 
     policy: obs [E, o] -> action [E, a] (deterministic, e.g. tanh of the actor's mean).
     Returns returns [E] (true reward summed until termination or the time limit), and the first
-    episode's actions [T, a], observations [T, o], alive mask [T] and length length0.
+    episode's actions [T, a], observations [T, o], and alive mask [T].
     """
     states = jax.vmap(env.reset)(jax.random.split(key, episodes))
 
@@ -41,7 +41,6 @@ def rollout(
     del alive
     return {
         "returns": total,
-        "length0": jnp.sum(alive_trace),
         "actions": actions,
         "observations": observations,
         "alive": alive_trace,

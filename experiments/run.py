@@ -20,7 +20,7 @@ import json
 import os
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -96,7 +96,6 @@ class RunSpec:
     tensorboard: bool
     eval_seed: int
     time_budget_s: float | None = None
-    extra: dict = field(default_factory=dict)
 
 
 def compose(argv: list[str]) -> RunSpec:
@@ -143,8 +142,8 @@ def compose(argv: list[str]) -> RunSpec:
     env_name, algo_name = env_file.pop("name"), algo_file.pop("name")
     family = algo_file.pop("family")
     env_file.pop("family", None)
-    backend = raw.get("backend") or env_file.pop("backend", None)
-    env_file.pop("backend", None)
+    env_backend = env_file.pop("backend", None)
+    backend = raw.get("backend") or env_backend
     family_overrides = (env_file.pop("family_overrides", None) or {}).get(family, {})
 
     # Precedence: TrainConfig defaults < env file < algo file < env's per-family overrides
@@ -321,7 +320,9 @@ def train(run: RunSpec) -> dict:
             history.append(record)
             evaluations += 1
             _log(run, writer, record, trainer.steps_per_iteration * iteration)
-            if evaluations % run.checkpoint_every == 0 or iteration == trainer.total_iterations:
+            # Stop at the first evaluation past the time budget; a later resume=true goes on.
+            out_of_time = run.time_budget_s is not None and time.time() - t_start > run.time_budget_s
+            if evaluations % run.checkpoint_every == 0 or iteration == trainer.total_iterations or out_of_time:
                 checkpoint.save(
                     run.run_dir, iteration, jax.device_get(state),
                     {"iteration": iteration, "history": history, "wall_clock_s": wall,
@@ -329,14 +330,7 @@ def train(run: RunSpec) -> dict:
                 )
             progress.set_postfix(ret=f"{record['eval_return_mean']:.3g}", refresh=False)
             progress.update(n * trainer.steps_per_iteration)
-            if run.time_budget_s is not None and time.time() - t_start > run.time_budget_s:
-                # Stop at this evaluation point; a later resume=true (without the budget) goes on.
-                if not (evaluations % run.checkpoint_every == 0 or iteration == trainer.total_iterations):
-                    checkpoint.save(
-                        run.run_dir, iteration, jax.device_get(state),
-                        {"iteration": iteration, "history": history, "wall_clock_s": wall,
-                         "config_hash": info["config_hash"]},
-                    )
+            if out_of_time:
                 print(f"time budget of {run.time_budget_s:.0f} s reached at iteration {iteration}", file=sys.stderr)
                 break
     finally:
