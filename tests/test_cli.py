@@ -81,6 +81,8 @@ def test_killed_run_resumes_to_the_same_numbers(tmp_path):
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     assert not (killed / "results.json").exists()
+    metas = sorted((killed / "checkpoints").glob("meta-*.json"), key=lambda p: int(p.stem[5:]))
+    saved_history = json.loads(metas[-1].read_text())["history"]
 
     resumed = _cli([*args, f"run_dir={killed}", "resume=true"])
     assert resumed.returncode == 0, resumed.stderr[-2000:]
@@ -90,6 +92,10 @@ def test_killed_run_resumes_to_the_same_numbers(tmp_path):
     steps_a = [json.loads(x)["eval_returns_per_seed"] for x in (full / "metrics.jsonl").read_text().splitlines()]
     steps_b = [json.loads(x)["eval_returns_per_seed"] for x in (killed / "metrics.jsonl").read_text().splitlines()]
     assert steps_b == steps_a and len(steps_a) == 7  # every evaluation, none duplicated
+    # It continued from the checkpoint rather than starting over: the evaluations made before the
+    # kill keep the killed process's own wall-clock stamps.
+    lines_b = [json.loads(x) for x in (killed / "metrics.jsonl").read_text().splitlines()]
+    assert [x["wall_clock_s"] for x in lines_b[: len(saved_history)]] == [x["wall_clock_s"] for x in saved_history]
 
 
 BAD_INPUTS = [
