@@ -171,3 +171,32 @@ def test_suite_and_table(tmp_path, capsys):
     capsys.readouterr()
     assert table_cli.main([str(out / "gail"), str(out / "bc")]) == 0
     assert "| gail |" in capsys.readouterr().out
+
+
+SPEC_TOTAL_STEPS = {"hopper": 1_000_000, "ant": 3_000_000, "halfcheetah": 3_000_000, "walker2d": 5_000_000,
+                    "fetch_reach": 25_000, "fetch_push": 25_000}
+SPEC_FAMILY = {  # SPEC section 4: lr, alpha, reward scale, critic steps per actor step
+    "arc": (1e-4, 1.0, 1.0, 10), "naive": (1e-4, 1.0, 1.0, 10), "standard": (1e-3, 0.2, 0.2, 1),
+}
+PAPER_ALGOS = {"arc_f_max_rkl": "arc", "arc_gail": "arc", "naive_diff_f_max_rkl": "naive",
+               "naive_diff_gail": "naive", "f_max_rkl": "standard", "gail": "standard"}
+
+
+@pytest.mark.parametrize("env", sorted(SPEC_TOTAL_STEPS))
+def test_default_configs_are_the_specs_settings(env):
+    """Every paper task x AIL algorithm composes, with no overrides, to the SPEC's section 4 table."""
+    mujoco = not env.startswith("fetch")
+    for algo, family in PAPER_ALGOS.items():
+        cfg = run_cli.compose([f"env={env}", f"algo={algo}"]).config
+        lr, alpha, scale, critic_steps = SPEC_FAMILY[family]
+        if env == "halfcheetah":
+            alpha = 0.05
+        assert (cfg.actor_lr, cfg.critic_lr, cfg.alpha, cfg.reward_scale, cfg.critic_steps) == (
+            lr, lr, alpha, scale, critic_steps), (env, algo)
+        assert (cfg.train_every, cfg.loops, cfg.min_steps, cfg.replay_size) == (
+            (1000, 100, 5000, 200_000) if mujoco else (20, 10, 100, 10_000)), (env, algo)
+        assert cfg.train_every % cfg.num_envs == 0 and cfg.min_steps % cfg.num_envs == 0
+        assert cfg.total_steps == SPEC_TOTAL_STEPS[env] and cfg.expert_episodes == (1 if mujoco else 64)
+        assert (cfg.batch_size, cfg.gamma, cfg.polyak, cfg.learn_alpha) == (256, 0.99, 0.995, False)
+        if mujoco:
+            assert cfg.episode_length == 1000

@@ -2,7 +2,7 @@ name: ant
 family: mujoco
 backend: mjx
 episode_length: 1000
-num_envs: 10           # vectorised; train_every and loops keep the paper's ratio of updates to env steps
+num_envs: 100          # vectorised (10 env steps each per training call); train_every and loops keep the paper's ratio
 train_every: 1000
 loops: 100
 min_steps: 5000
