@@ -12,6 +12,7 @@ import time
 import numpy as np
 import pytest
 
+from experiments import action_profile as action_profile_cli
 from experiments import run as run_cli
 from experiments import suite as suite_cli
 from experiments import table as table_cli
@@ -59,6 +60,15 @@ def test_fetch_reach_run_writes_every_file(tmp_path):
     assert [x["env_steps"] for x in lines] == [100, 200]
     info = json.loads((run_dir / "run.json").read_text())
     assert info["config"]["critic_steps"] == 2 and info["config"]["actor_lr"] == 1e-4  # CLI over algo file
+
+    # The action-magnitude analysis reads the same run back: 20-step profiles, the expert's front-loaded.
+    out = tmp_path / "profile.json"
+    assert action_profile_cli.main([str(run_dir), "--json", str(out), "--out", str(tmp_path / "p.png")]) == 0
+    prof = json.loads(out.read_text())
+    run = prof["runs"][0]
+    assert len(run["profile"]) == 20 and len(prof["expert_profile"]) == 20 and run["seeds"] == 2
+    assert all(0 <= x <= 1 for x in run["profile"]) and (tmp_path / "p.png").is_file()
+    assert action_profile_cli.front_loading(np.asarray(prof["expert_profile"])) > 3  # saturated, then ~0
 
 
 def test_killed_run_resumes_to_the_same_numbers(tmp_path):
