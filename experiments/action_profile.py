@@ -61,12 +61,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     expert = next((q["expert_profile"] for q in profiles if "expert_profile" in q), None)
-    print(f"{'run':<40} {'algo':<16} {'seeds':>5} {'first/last quarter |a|':>24}")
-    if expert is not None:
-        print(f"{'(demos)':<40} {'expert':<16} {'':>5} {front_loading(np.asarray(expert)):>24.2f}")
+    print(f"{'run':<40} {'algo':<16} {'seeds':>5} {'|a| first quarter':>18} {'last quarter':>13} {'ratio':>9}")
+    rows = ([("(demos)", "expert", "", np.asarray(expert))] if expert is not None else []) + [
+        (q["run_dir"], q["algo"], q["seeds"], np.asarray(q["profile"])) for q in profiles]
+    for name, algo, seeds, prof in rows:
+        k = max(1, len(prof) // 4)
+        print(f"{name:<40} {algo:<16} {seeds:>5} {prof[:k].mean():>18.3f} {prof[-k:].mean():>13.3f} "
+              f"{front_loading(prof):>9.2f}")
     for q in profiles:
         q["front_loading"] = front_loading(np.asarray(q["profile"]))
-        print(f"{q['run_dir']:<40} {q['algo']:<16} {q['seeds']:>5} {q['front_loading']:>24.2f}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"expert_profile": expert, "runs": profiles}, f, indent=1)
