@@ -26,6 +26,7 @@ class LoadedRun:
     trainer: Trainer
     state: TrainState  # leading [seeds] axis
     meta: dict  # the checkpoint's sidecar
+    demos: Demos | None = None  # the run's demo file, as the trainer was built with it
 
 
 def read_run_info(run_dir: str) -> dict:
@@ -51,7 +52,7 @@ def build_trainer(info: dict) -> tuple[Trainer, Demos | None]:
 def load_run(run_dir: str, step: int | None = None) -> LoadedRun:
     """Rebuild the trainer of a run and restore its latest (or given) checkpoint."""
     info = read_run_info(run_dir)
-    trainer, _ = build_trainer(info)
+    trainer, demos = build_trainer(info)
     target = trainer.init(info["seeds"])
     state, meta = checkpoint.restore(run_dir, target, step)
-    return LoadedRun(info=info, trainer=trainer, state=state, meta=meta)
+    return LoadedRun(info=info, trainer=trainer, state=state, meta=meta, demos=demos)

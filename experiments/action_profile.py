@@ -20,14 +20,19 @@ from collections.abc import Sequence
 import jax
 import numpy as np
 
-from arc_jax.demos import load_demos
 from arc_jax.runs import load_run
+
+
+def quarter_means(profile: np.ndarray) -> tuple[float, float]:
+    """mean over the first quarter of the steps, mean over the last quarter."""
+    q = max(1, len(profile) // 4)
+    return float(np.mean(profile[:q])), float(np.mean(profile[-q:]))
 
 
 def front_loading(profile: np.ndarray) -> float:
     """mean over the first quarter of the steps / mean over the last quarter."""
-    q = max(1, len(profile) // 4)
-    return float(np.mean(profile[:q]) / max(np.mean(profile[-q:]), 1e-8))
+    first, last = quarter_means(profile)
+    return first / max(last, 1e-8)
 
 
 def run_profile(run_dir: str, eval_seed: int = 12345) -> dict:
@@ -35,16 +40,14 @@ def run_profile(run_dir: str, eval_seed: int = 12345) -> dict:
     trainer = loaded.trainer
     ev = trainer.evaluate(loaded.state, jax.random.PRNGKey(eval_seed))
     actions = np.abs(np.asarray(ev["actions"]))  # [S, T, a]
-    alive = np.asarray(ev["alive"]).astype(bool) if "alive" in ev else np.ones(actions.shape[:2], bool)
-    T = int(alive.sum(axis=1).min())
+    T = int(np.asarray(ev["alive"]).astype(bool).sum(axis=1).min())
     profile = actions[:, :T].mean(axis=(0, 2))
     out = {"run_dir": run_dir, "algo": loaded.info["algo"], "env": loaded.info["env"],
            "seeds": len(loaded.info["seeds"]), "profile": profile.tolist(),
            "returns_per_seed": np.asarray(ev["returns"]).mean(axis=1).tolist()}
-    if loaded.info.get("demo"):
-        demos = load_demos(loaded.info["demo"], trainer.env.observation_size, trainer.env.action_size)
-        acts = np.abs(np.asarray(demos.actions))  # [N, T, a]
-        n = int(np.min(np.asarray(demos.lengths)))
+    if loaded.demos is not None:
+        acts = np.abs(np.asarray(loaded.demos.actions))  # [N, T, a]
+        n = int(np.min(np.asarray(loaded.demos.lengths)))
         out["expert_profile"] = acts[:, :n].mean(axis=(0, 2)).tolist()
     return out
 
@@ -65,9 +68,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     rows = ([("(demos)", "expert", "", np.asarray(expert))] if expert is not None else []) + [
         (q["run_dir"], q["algo"], q["seeds"], np.asarray(q["profile"])) for q in profiles]
     for name, algo, seeds, prof in rows:
-        k = max(1, len(prof) // 4)
-        print(f"{name:<40} {algo:<16} {seeds:>5} {prof[:k].mean():>18.3f} {prof[-k:].mean():>13.3f} "
-              f"{front_loading(prof):>9.2f}")
+        first, last = quarter_means(prof)
+        print(f"{name:<40} {algo:<16} {seeds:>5} {first:>18.3f} {last:>13.3f} {front_loading(prof):>9.2f}")
     for q in profiles:
         q["front_loading"] = front_loading(np.asarray(q["profile"]))
     if args.json:
