@@ -59,7 +59,7 @@ stage seeds 150 python3 -m benchmarks.scaling --sweep seeds --num-envs 128 --see
 # The end-to-end figure: hopper arc_gail, 1M env steps, 5 seeds, through the CLI (lead's `experiments.run`).
 if [ -f experiments/run.py ]; then
   stage e2e 420 python3 -m experiments.run env=hopper algo=arc_gail seeds=5 run_dir=runs/gpu/e2e \
-    time_budget_s=$(( BUDGET - 60 )) eval_every=100000 progress=false tensorboard=false
+    time_budget_s=$(( BUDGET - ($(date +%s) - START) - 60 )) eval_every=100000 progress=false tensorboard=false
   cp runs/gpu/e2e/results.json "$R/e2e_results.json" 2>/dev/null
 fi
 
