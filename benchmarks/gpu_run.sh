@@ -53,14 +53,14 @@ stage throughput 240 python3 -m benchmarks.throughput --env hopper --num-envs 12
   --act-for sac sarc --out "$R/throughput_gpu.json"
 stage peers 150 python3 -m benchmarks.peers --env hopper --num-envs 128 --updates 8 --steps 40960 --repeats 3 \
   --out "$R/peers_gpu.json"
-stage envs 200 python3 -m benchmarks.scaling --sweep envs --num-envs 1 16 256 4096 --out "$R/scaling_envs_gpu.json"
 stage seeds 150 python3 -m benchmarks.scaling --sweep seeds --num-envs 128 --seeds 1 8 32 \
   --out "$R/scaling_seeds_gpu.json"
+stage envs 200 python3 -m benchmarks.scaling --sweep envs --num-envs 1 16 256 4096 --out "$R/scaling_envs_gpu.json"
 # The end-to-end figure: hopper arc_gail, 1M env steps, 5 seeds, through the CLI (lead's `experiments.run`).
 if [ -f experiments/run.py ]; then
-  stage e2e 420 python3 -m experiments.run env=hopper algo=arc_gail seeds=5 run_dir=runs/gpu/e2e \
+  stage e2e 420 python3 -m experiments.run env=hopper algo=arc_gail seeds=5 run_dir=runs/gpu/e2e ${E2E_ARGS:-} \
     time_budget_s=$(( BUDGET - ($(date +%s) - START) - 60 )) eval_every=100000 progress=false tensorboard=false
-  cp runs/gpu/e2e/results.json "$R/e2e_results.json" 2>/dev/null
+  for f in results.json metrics.jsonl table.md; do cp runs/gpu/e2e/$f "$R/e2e_$f" 2>/dev/null; done
 fi
 
 ls "$R"/scaling_*_gpu.json >/dev/null 2>&1 && python3 -m benchmarks.plot "$R"/scaling_*_gpu.json --out "$R/scaling.png" \

@@ -200,7 +200,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
                     updates_per_env_step=updates / num_envs, steps_per_piece=steps, repeats=repeats, batch=256,
                     hidden=HIDDEN, lr=LR, learned_alpha=True, replay_size=replay, prefill=prefill, ours_k=args.k)
     print_header(info, settings)
-    rows = []
+    out = args.out or os.path.join(RESULTS_DIR, f"peers_{info['platform']}.json")
+    rows: list[dict] = []
     for peer in args.peers:
         try:
             if peer == "ours":
@@ -215,20 +216,23 @@ def main(argv: Sequence[str] | None = None) -> dict:
         rows.append(r)
         print_table([r], ("peer", "env_steps_per_s", "compile_s"))
         sys.stdout.flush()
-    ours = next((r for r in rows if r["peer"] == "ours" and "env_steps_per_s" in r), None)
-    ratios = {}
-    if ours:
-        for r in rows:
-            if r["peer"] != "ours" and "env_steps_per_s" in r:
-                ratios[f"ours/{r['peer']}"] = ours["env_steps_per_s"] / r["env_steps_per_s"]
-    payload = {"benchmark": "peers", "command": " ".join(sys.argv), "device": info, "settings": settings,
-               "results": rows, "ratios": ratios}
+        # Written after every peer: a run cut short by a time limit keeps the peers that finished.
+        payload = {"benchmark": "peers", "command": " ".join(sys.argv), "device": info, "settings": settings,
+                   "results": rows, "ratios": _ratios(rows), "complete": len(rows) == len(args.peers)}
+        write_json(out, payload)
     print()
     print_table(rows, ("peer", "env_steps_per_s", "compile_s"))
-    for k_, v in ratios.items():
+    for k_, v in payload["ratios"].items():
         print(f"{k_}: {v:.2f}")
-    write_json(args.out or os.path.join(RESULTS_DIR, f"peers_{info['platform']}.json"), payload)
     return payload
+
+
+def _ratios(rows: list[dict]) -> dict:
+    ours = next((r for r in rows if r["peer"] == "ours" and "env_steps_per_s" in r), None)
+    if ours is None:
+        return {}
+    return {f"ours/{r['peer']}": ours["env_steps_per_s"] / r["env_steps_per_s"]
+            for r in rows if r["peer"] != "ours" and "env_steps_per_s" in r}
 
 
 if __name__ == "__main__":
