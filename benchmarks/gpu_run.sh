@@ -11,7 +11,8 @@
 # so. "e2e" is the hopper arc_gail 1M-step, 5-seed run through the CLI; it needs a call of its own.
 #
 # Outputs, all under $OUT (at most 8 files come back): throughput_gpu.json, peers_gpu.json,
-# scaling_envs_gpu.json, scaling_seeds_gpu.json, scaling.png, log.txt, summary.txt.
+# scaling_envs_gpu.json, scaling_seeds_gpu.json, scaling.png, log.txt, summary.txt; the e2e stage (a call
+# of its own) adds e2e_results.json, e2e_metrics.jsonl and e2e_table.md.
 set -u
 START=$(date +%s)
 BUDGET=${BUDGET_S:-480}
@@ -58,7 +59,7 @@ stage seeds 150 python3 -m benchmarks.scaling --sweep seeds --num-envs 128 --see
 stage envs 200 python3 -m benchmarks.scaling --sweep envs --num-envs 1 16 256 4096 --out "$R/scaling_envs_gpu.json"
 # The end-to-end figure: hopper arc_gail, 1M env steps, 5 seeds, through the CLI (lead's `experiments.run`).
 if [ -f experiments/run.py ]; then
-  stage e2e 420 python3 -m experiments.run env=hopper algo=arc_gail seeds=5 run_dir=runs/gpu/e2e ${E2E_ARGS:-} \
+  stage e2e 420 python3 -m experiments.run env=hopper algo=arc_gail seeds=5 run_dir=runs/gpu/e2e \
     time_budget_s=$(( BUDGET - ($(date +%s) - START) - 60 )) eval_every=100000 progress=false tensorboard=false
   for f in results.json metrics.jsonl table.md; do cp runs/gpu/e2e/$f "$R/e2e_$f" 2>/dev/null; done
 fi
