@@ -61,7 +61,7 @@ stage envs 200 python3 -m benchmarks.scaling --sweep envs --num-envs 1 16 256 40
 if [ -f experiments/run.py ]; then
   stage e2e 420 python3 -m experiments.run env=hopper algo=arc_gail seeds=5 run_dir=runs/gpu/e2e \
     time_budget_s=$(( BUDGET - ($(date +%s) - START) - 60 )) eval_every=100000 progress=false tensorboard=false
-  for f in results.json metrics.jsonl table.md; do cp runs/gpu/e2e/$f "$R/e2e_$f" 2>/dev/null; done
+  for f in results.json metrics.jsonl table.md curves.png; do cp runs/gpu/e2e/$f "$R/e2e_$f" 2>/dev/null; done
 fi
 
 ls "$R"/scaling_*_gpu.json >/dev/null 2>&1 && python3 -m benchmarks.plot "$R"/scaling_*_gpu.json --out "$R/scaling.png" \

@@ -28,6 +28,10 @@ def main(argv: list[str] | None = None) -> int:
     if bad:
         print(f"error: arguments are key=value pairs, got {bad}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    if "run_dir" in args:  # compose keeps the last run_dir, so every algorithm would share one folder
+        print(f"error: the suite takes out=DIR (each algorithm runs into DIR/<algo>), not run_dir="
+              f"{args['run_dir']}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     env = args.pop("env", "fetch_reach")
     algos = _parse_value(args.pop("algos", "[arc_f_max_rkl,f_max_rkl,arc_gail,gail]"))
     if isinstance(algos, str):

@@ -183,6 +183,12 @@ def test_suite_and_table(tmp_path, capsys):
     assert "| gail |" in capsys.readouterr().out
 
 
+def test_suite_refuses_run_dir(tmp_path, capsys):
+    """run_dir= would send every algorithm's run into one folder; the suite names out= instead."""
+    assert suite_cli.main(["env=driving1d", "algos=[bc,gail]", f"run_dir={tmp_path / 'x'}"]) == run_cli.EXIT_BAD_INPUT
+    assert "out=DIR" in capsys.readouterr().err and not (tmp_path / "x").exists()
+
+
 SPEC_TOTAL_STEPS = {"hopper": 1_000_000, "ant": 3_000_000, "halfcheetah": 3_000_000, "walker2d": 5_000_000,
                     "fetch_reach": 25_000, "fetch_push": 25_000}
 SPEC_FAMILY = {  # SPEC section 4: lr, alpha, reward scale, critic steps per actor step
