@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from experiments import action_profile as action_profile_cli
+from experiments import reward_probe as reward_probe_cli
 from experiments import run as run_cli
 from experiments import suite as suite_cli
 from experiments import table as table_cli
@@ -69,6 +70,12 @@ def test_fetch_reach_run_writes_every_file(tmp_path):
     assert len(run["profile"]) == 20 and len(prof["expert_profile"]) == 20 and run["seeds"] == 2
     assert all(0 <= x <= 1 for x in run["profile"]) and (tmp_path / "p.png").is_file()
     assert action_profile_cli.front_loading(np.asarray(prof["expert_profile"])) > 3  # saturated, then ~0
+
+    # The reward probe reads it too: one row per seed, every figure finite.
+    assert reward_probe_cli.main([str(run_dir), "batches=1"]) == 0
+    rows = json.loads((run_dir / "reward_probe.json").read_text())
+    assert [r["seed"] for r in rows] == [0, 1] and all(r["env_steps"] == 200 for r in rows)
+    assert all(np.isfinite(v) for r in rows for v in r.values())
 
 
 def test_killed_run_resumes_to_the_same_numbers(tmp_path):
@@ -181,6 +188,15 @@ def test_suite_and_table(tmp_path, capsys):
     capsys.readouterr()
     assert table_cli.main([str(out / "gail"), str(out / "bc")]) == 0
     assert "| gail |" in capsys.readouterr().out
+
+    # GAIL's MLP discriminator has no batch norm: the probe's three reward modes must agree.
+    assert reward_probe_cli.main([str(out / "gail"), "batches=1", f"out={tmp_path / 'probe.json'}"]) == 0
+    (row,) = json.loads((tmp_path / "probe.json").read_text())[:1]
+    for key in ("policy_", "grad_{}_per_sample", "grad_{}_batch_mean"):
+        a, b, c = (row[key.format(m) if "{}" in key else key + m] for m in ("alone", "mixed", "running"))
+        assert a == pytest.approx(b, rel=1e-4, abs=1e-5) and a == pytest.approx(c, rel=1e-4, abs=1e-5), key
+    assert row["disc_expert"] == pytest.approx(row["expert_alone"], rel=1e-4, abs=1e-5)
+    assert reward_probe_cli.main([str(out / "bc")]) == 2 and "no discriminator" in capsys.readouterr().err
 
 
 def test_suite_refuses_run_dir(tmp_path, capsys):
