@@ -58,7 +58,7 @@ class Discriminator:
         lr: float = 3e-4,
         beta1: float = 0.0,
         gp_weight: float = 4.0,
-        bn_mode: str = "batch",
+        bn_mode: str = "running",
     ):
         if bn_mode not in BN_MODES:
             raise ValueError(f"unknown disc batch-norm mode '{bn_mode}'; choose one of {BN_MODES}")

@@ -38,7 +38,12 @@ class TrainConfig:
     disc_lr: float = 3e-4
     disc_beta1: float = 0.0
     gp_weight: float = 4.0
-    disc_bn: str = "batch"  # "batch" (the reference) | "running"
+    # "running": the agent's reward r(s, a~) uses the running batch-norm statistics of the
+    # discriminator's (mixed expert + policy) training batches. "batch" is the reference's: the
+    # statistics of the batch the reward is computed on, a batch of policy actions alone, which
+    # normalises away what every policy sample shares; measured to lose the reward's signal
+    # (docs/RESULTS.md, `experiments.reward_probe`).
+    disc_bn: str = "running"
     disc_pretrain_steps: int = 100
     reward_transform: str | None = None  # None: the algorithm's
     reward_scale: float = 1.0

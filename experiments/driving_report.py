@@ -48,7 +48,8 @@ TOY_SETTINGS = dict(
 # the reward of a policy batch is normalised by that batch's own statistics, so shifting every action
 # of the batch towards the expert barely changes it. Measured, ARC-GAIL, 5000 env steps, seeds 0 and 1,
 # action error on the approach: 0.20 / 0.17 in 'batch' mode, 0.014 / 0.029 in 'running' mode
-# (horizon 50: 0.48 / 0.45 and 0.13 / 0.22).
+# (horizon 50: 0.48 / 0.45 and 0.13 / 0.22). Fetch push measured the same (docs/RESULTS.md), and
+# 'running' is now TrainConfig's default; it stays named here so the report does not depend on it.
 FIXED_TOY_SETTINGS = dict(TOY_SETTINGS, disc_bn="running")
 
 

@@ -231,5 +231,6 @@ def test_default_configs_are_the_specs_settings(env):
         assert cfg.total_steps == SPEC_TOTAL_STEPS[env] and cfg.expert_episodes == (1 if mujoco else 64)
         assert (cfg.batch_size, cfg.gamma, cfg.polyak, cfg.learn_alpha) == (256, 0.99, 0.995, False)
         assert cfg.normalise_obs == mujoco, (env, algo)  # the expert normaliser is for the Mujoco tasks
+        assert cfg.disc_bn == "running", (env, algo)  # not the reference's 'batch': docs/RESULTS.md says why
         if mujoco:
             assert cfg.episode_length == 1000
