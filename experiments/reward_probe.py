@@ -40,6 +40,7 @@ def probe_seed(trainer, state, key: jax.Array) -> dict:
     expert_x = trainer._expert_x(state, k_expert)
     action, _ = losses.sample_policy(trainer.agent.policy_fn, state.agent.actor_params, replay.obs, k_action)
     replay_x = jnp.concatenate([replay.obs, replay.action], -1)
+    policy_x = jnp.concatenate([replay.obs, action], -1)
     n = expert_x.shape[0]
     disc, params, stats = trainer.disc, state.disc.params, state.disc.batch_stats
 
@@ -58,7 +59,6 @@ def probe_seed(trainer, state, key: jax.Array) -> dict:
         "expert_alone": float(jnp.mean(logits(expert_x, True))),
     }
     for name, fn in modes.items():
-        policy_x = jnp.concatenate([replay.obs, action], -1)
         row[f"policy_{name}"] = float(jnp.mean(fn(policy_x)))
         grad = jax.grad(lambda a, fn=fn: jnp.sum(fn(jnp.concatenate([replay.obs, a], -1))))(action)
         row[f"grad_{name}_per_sample"] = float(jnp.mean(jnp.linalg.norm(grad, axis=-1)))
