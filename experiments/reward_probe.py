@@ -40,7 +40,6 @@ def probe_seed(trainer, state, key: jax.Array) -> dict:
     expert_x = trainer._expert_x(state, k_expert)
     action, _ = losses.sample_policy(trainer.agent.policy_fn, state.agent.actor_params, replay.obs, k_action)
     replay_x = jnp.concatenate([replay.obs, replay.action], -1)
-    policy_x = jnp.concatenate([replay.obs, action], -1)
     n = expert_x.shape[0]
     disc, params, stats = trainer.disc, state.disc.params, state.disc.batch_stats
 
@@ -58,9 +57,10 @@ def probe_seed(trainer, state, key: jax.Array) -> dict:
         "disc_expert": float(jnp.mean(mixed_disc[:n])),
         "expert_alone": float(jnp.mean(logits(expert_x, True))),
     }
+    batch = action.shape[0]
     for name, fn in modes.items():
-        row[f"policy_{name}"] = float(jnp.mean(fn(policy_x)))
-        grad = jax.grad(lambda a, fn=fn: jnp.sum(fn(jnp.concatenate([replay.obs, a], -1))))(action)
+        total, grad = jax.value_and_grad(lambda a, fn=fn: jnp.sum(fn(jnp.concatenate([replay.obs, a], -1))))(action)
+        row[f"policy_{name}"] = float(total) / batch
         row[f"grad_{name}_per_sample"] = float(jnp.mean(jnp.linalg.norm(grad, axis=-1)))
         row[f"grad_{name}_batch_mean"] = float(jnp.linalg.norm(jnp.mean(grad, axis=0)))
     return row

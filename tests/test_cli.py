@@ -191,7 +191,7 @@ def test_suite_and_table(tmp_path, capsys):
 
     # GAIL's MLP discriminator has no batch norm: the probe's three reward modes must agree.
     assert reward_probe_cli.main([str(out / "gail"), "batches=1", f"out={tmp_path / 'probe.json'}"]) == 0
-    (row,) = json.loads((tmp_path / "probe.json").read_text())[:1]
+    row = json.loads((tmp_path / "probe.json").read_text())[0]
     for key in ("policy_", "grad_{}_per_sample", "grad_{}_batch_mean"):
         a, b, c = (row[key.format(m) if "{}" in key else key + m] for m in ("alone", "mixed", "running"))
         assert a == pytest.approx(b, rel=1e-4, abs=1e-5) and a == pytest.approx(c, rel=1e-4, abs=1e-5), key
