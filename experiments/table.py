@@ -2,7 +2,9 @@
 
     python -m experiments.table runs/a runs/b ... [--out table.md]
 
-Runs are grouped by env; each env gets a table (mean ± std over seeds, expert row, ranks).
+Runs are grouped by env; each env gets a table (mean ± std over seeds, expert row, ranks). Runs of
+one algorithm with the same config and budget but other seeds are pooled into one row, so seeds run
+later (`seeds=[3,4]`) join the first run's.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ import json
 import os
 import sys
 
-from experiments.run import results_table
+from experiments.run import pool_results, results_table
 from experiments.suite import _paper_rank
 
 
@@ -34,7 +36,12 @@ def main(argv: list[str] | None = None) -> int:
         with open(path) as f:
             r = json.load(f)
         by_env.setdefault(r["env"], []).append(r)
-    text = "\n\n".join(results_table(sorted(rs, key=_paper_rank)) for rs in by_env.values())
+    try:
+        pooled = {env: pool_results(rs) for env, rs in by_env.items()}
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    text = "\n\n".join(results_table(sorted(rs, key=_paper_rank)) for rs in pooled.values())
     print(text)
     if out:
         with open(out, "w") as f:

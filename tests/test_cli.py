@@ -214,6 +214,29 @@ PAPER_ALGOS = {"arc_f_max_rkl": "arc", "arc_gail": "arc", "naive_diff_f_max_rkl"
                "naive_diff_gail": "naive", "f_max_rkl": "standard", "gail": "standard"}
 
 
+def test_table_pools_seeds_of_one_setting(tmp_path, capsys):
+    """Seeds run later join the row of the same setting; another config is its own, named row."""
+    def write(name, seeds, returns, config_hash, algo="gail"):
+        d = tmp_path / name
+        d.mkdir()
+        (d / "results.json").write_text(json.dumps({
+            "env": "fetch_push", "algo": algo, "seeds": seeds, "eval_returns_per_seed": returns,
+            "eval_return_mean": float(np.mean(returns)), "eval_return_std": float(np.std(returns)),
+            "total_env_steps": 25000, "config_hash": config_hash, "wall_clock_s": 10.0,
+            "expert_return_mean": -1.21, "expert_return_std": 0.06}))
+        return str(d)
+
+    first, later = write("a", [0, 1], [-1.0, -3.0], "h1"), write("b", [2], [-2.0], "h1")
+    other = write("c", [0], [-5.0], "h2")
+    assert table_cli.main([first, later, other]) == 0
+    rows = {line.split("|")[1].strip(): line for line in capsys.readouterr().out.splitlines() if "gail" in line}
+    assert set(rows) == {"gail (h1)", "gail (h2)"}
+    assert "-2.00 ± 0.82 | 1 | 3 |" in rows["gail (h1)"]  # mean and std over the three seeds, rank 1
+    assert "-5.00 ± 0.00 | 2 | 1 |" in rows["gail (h2)"]
+    assert table_cli.main([first, write("d", [1, 5], [-1.0, -1.0], "h1")]) == 2
+    assert "seed(s) [1]" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("env", sorted(SPEC_TOTAL_STEPS))
 def test_default_configs_are_the_specs_settings(env):
     """Every paper task x AIL algorithm composes, with no overrides, to the SPEC's section 4 table."""
