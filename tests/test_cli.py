@@ -205,15 +205,6 @@ def test_suite_refuses_run_dir(tmp_path, capsys):
     assert "out=DIR" in capsys.readouterr().err and not (tmp_path / "x").exists()
 
 
-SPEC_TOTAL_STEPS = {"hopper": 1_000_000, "ant": 3_000_000, "halfcheetah": 3_000_000, "walker2d": 5_000_000,
-                    "fetch_reach": 25_000, "fetch_push": 25_000}
-SPEC_FAMILY = {  # SPEC section 4: lr, alpha, reward scale, critic steps per actor step
-    "arc": (1e-4, 1.0, 1.0, 10), "naive": (1e-4, 1.0, 1.0, 10), "standard": (1e-3, 0.2, 0.2, 1),
-}
-PAPER_ALGOS = {"arc_f_max_rkl": "arc", "arc_gail": "arc", "naive_diff_f_max_rkl": "naive",
-               "naive_diff_gail": "naive", "f_max_rkl": "standard", "gail": "standard"}
-
-
 def test_table_pools_seeds_of_one_setting(tmp_path, capsys):
     """Seeds run later join the row of the same setting; another config is its own, named row."""
     def write(name, seeds, returns, config_hash, algo="gail"):
@@ -235,6 +226,15 @@ def test_table_pools_seeds_of_one_setting(tmp_path, capsys):
     assert "-5.00 ± 0.00 | 2 | 1 |" in rows["gail (h2)"]
     assert table_cli.main([first, write("d", [1, 5], [-1.0, -1.0], "h1")]) == 2
     assert "seed(s) [1]" in capsys.readouterr().err
+
+
+SPEC_TOTAL_STEPS = {"hopper": 1_000_000, "ant": 3_000_000, "halfcheetah": 3_000_000, "walker2d": 5_000_000,
+                    "fetch_reach": 25_000, "fetch_push": 25_000}
+SPEC_FAMILY = {  # SPEC section 4: lr, alpha, reward scale, critic steps per actor step
+    "arc": (1e-4, 1.0, 1.0, 10), "naive": (1e-4, 1.0, 1.0, 10), "standard": (1e-3, 0.2, 0.2, 1),
+}
+PAPER_ALGOS = {"arc_f_max_rkl": "arc", "arc_gail": "arc", "naive_diff_f_max_rkl": "naive",
+               "naive_diff_gail": "naive", "f_max_rkl": "standard", "gail": "standard"}
 
 
 @pytest.mark.parametrize("env", sorted(SPEC_TOTAL_STEPS))
