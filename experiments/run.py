@@ -474,7 +474,6 @@ def pool_results(results: list[dict]) -> list[dict]:
                              f"seed(s) {twice}; give each seed once")
         row["seeds"] += list(r["seeds"])
         row["eval_returns_per_seed"] += list(r["eval_returns_per_seed"])
-        row["wall_clock_s"] = row.get("wall_clock_s", 0.0) + r.get("wall_clock_s", 0.0)
     for row in pooled.values():
         per_seed = np.asarray(row["eval_returns_per_seed"], dtype=np.float64)
         row["eval_return_mean"], row["eval_return_std"] = float(per_seed.mean()), float(per_seed.std())
