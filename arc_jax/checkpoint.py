@@ -69,14 +69,19 @@ def save(run_dir: str, step: int, state, meta: dict, max_to_keep: int = 2) -> No
             os.remove(os.path.join(folder, name))
 
 
-def latest_step(run_dir: str) -> int | None:
-    """The newest complete checkpoint (one with its sidecar), or None."""
+def all_steps(run_dir: str) -> list[int]:
+    """The complete checkpoints (those with their sidecar), oldest first."""
     folder = os.path.join(run_dir, CHECKPOINT_DIR)
     if not os.path.isdir(folder):
-        return None
+        return []
     with _manager(run_dir) as manager:
         steps = sorted(manager.all_steps())
-    steps = [s for s in steps if os.path.exists(os.path.join(folder, f"meta-{s}.json"))]
+    return [s for s in steps if os.path.exists(os.path.join(folder, f"meta-{s}.json"))]
+
+
+def latest_step(run_dir: str) -> int | None:
+    """The newest complete checkpoint, or None."""
+    steps = all_steps(run_dir)
     return steps[-1] if steps else None
 
 
@@ -90,9 +95,12 @@ def restore(run_dir: str, target, step: int | None = None):
 
     Returns (state, meta). Raises CheckpointError if there is none or its shapes differ.
     """
-    step = latest_step(run_dir) if step is None else step
-    if step is None:
+    steps = all_steps(run_dir)
+    if not steps:
         raise CheckpointError(f"no checkpoint in {os.path.join(run_dir, CHECKPOINT_DIR)}")
+    step = steps[-1] if step is None else step
+    if step not in steps:
+        raise CheckpointError(f"no checkpoint {step} in {run_dir}; it holds {steps}")
     meta = read_meta(run_dir, step)
     payload, leaves, treedef, paths = _flat(target)
     stored_paths = meta.get("leaf_paths", paths)

@@ -6,6 +6,9 @@ with `arc_jax.demos.save_demos` (default `envs/demos/<env>.npz`). driving1d ends
 (done = 1): `lengths` counts the steps up to and including it; later steps are padding.
 Mujoco tasks: experts are SAC policies trained on the true reward (`experiments.mujoco_expert`):
 `python -m experiments.expert env=hopper [total_steps=N] [episodes=16] [key=value ...]`.
+An expert from a SAC run that already trained (its latest checkpoint, or `step=`; e.g. a run whose
+process was stopped, or a better evaluation than the last):
+`python -m experiments.expert from_run=runs/expert-hopper [step=N] [episodes=16] [out=PATH] [policy_out=PATH]`.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import jax
 import numpy as np
 from omegaconf import OmegaConf
 
+from arc_jax.checkpoint import CheckpointError
 from arc_jax.demos import save_demos
 from arc_jax.evaluate import record
 from envs.registry import BRAX_TASKS, EnvSpec, make_env
@@ -42,6 +46,19 @@ def rollout_expert(spec: EnvSpec, key: jax.Array, episodes: int) -> dict[str, np
 def main(argv: list[str]) -> None:
     given = OmegaConf.to_container(OmegaConf.from_dotlist(argv))
     env = given.get("env")
+    if given.get("from_run") is not None:
+        from experiments.mujoco_expert import export_expert
+
+        unknown = sorted(set(given) - {"from_run", "step", "episodes", "out", "policy_out"})
+        if unknown:
+            raise SystemExit(f"from_run= takes step, episodes, out, policy_out; not {unknown}")
+        step = given.get("step")
+        try:
+            export_expert(given["from_run"], None if step is None else int(step), int(given.get("episodes", 16)),
+                          given.get("out"), given.get("policy_out"))
+        except (ValueError, FileNotFoundError, CheckpointError) as e:
+            raise SystemExit(f"experiments.expert: {e}") from None
+        return
     if env is None:
         raise SystemExit("usage: python -m experiments.expert env=<name> [episodes=N] [seed=0] [out=PATH] [key=value]")
     if env in BRAX_TASKS:

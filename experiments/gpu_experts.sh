@@ -24,7 +24,7 @@ fi
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee -a "$OUT/experts_log.txt"
 for task in $TASKS; do
   python3 -m experiments.expert env="$task" seeds="${SEEDS:-4}" total_steps="${TOTAL_STEPS:-5000000}" \
-    time_budget_s="$BUDGET" eval_every="${EVAL_EVERY:-128000}" progress=false tensorboard=false \
+    time_budget_s="$BUDGET" eval_every="${EVAL_EVERY:-50000}" progress=false tensorboard=false \
     run_dir="/tmp/exp/runs/expert-$task" out="/tmp/exp/envs/demos/$task.npz" \
     policy_out="/tmp/exp/envs/experts/$task.npz" > "/tmp/exp/$task.log" 2>&1
 done

@@ -163,6 +163,47 @@ def test_resume_with_another_config_is_refused(tmp_path, capsys):
     assert run_cli.main(args) == run_cli.EXIT_BAD_INPUT  # an existing run is not overwritten
 
 
+def test_expert_from_a_sac_runs_checkpoint(tmp_path, capsys):
+    """`experiments.expert from_run=DIR step=N` scores every seed of checkpoint N, keeps the best, and
+    writes its demos and policy; the policy acts as that checkpoint's actor, not the latest one's."""
+    import jax
+
+    from arc_jax import checkpoint
+    from arc_jax.bridge import load_policy
+    from arc_jax.demos import load_demos
+    from arc_jax.runs import load_run
+    from experiments import expert as expert_cli
+
+    run_dir = tmp_path / "sac"
+    assert run_cli.main(["algo=sac", "seeds=2", "total_steps=600", "eval_every=300", *TOY, f"run_dir={run_dir}"]) == 0
+    steps = checkpoint.all_steps(str(run_dir))
+    assert len(steps) == 2
+    demo_out, policy_out = tmp_path / "demos.npz", tmp_path / "policy.npz"
+    expert_cli.main([f"from_run={run_dir}", f"step={steps[0]}", "episodes=3", f"out={demo_out}",
+                     f"policy_out={policy_out}"])
+    printed = capsys.readouterr().out
+    assert "driving1d expert: deterministic return" in printed
+
+    policy = load_policy(str(policy_out))
+    assert policy.meta["step"] == steps[0] and "per seed" in policy.meta["chosen_because"]
+    demos = load_demos(str(demo_out), 1, 1, env="driving1d")
+    assert demos.num_episodes == 3
+    assert demos.metadata["expert_deterministic_return_mean"] == pytest.approx(policy.meta["deterministic_return_mean"])
+    index = policy.meta["seed_index"]
+    obs = demos.obs[:, 0]
+    for step, same in ((steps[0], True), (steps[1], False)):
+        loaded = load_run(str(run_dir), step)
+        one = jax.tree_util.tree_map(lambda x: x[index], loaded.state)
+        want = np.asarray(loaded.trainer.agent.act_deterministic(one.agent.actor_params,
+                                                                 (obs - one.obs_mean) / one.obs_std))
+        assert np.allclose(policy(obs), want, atol=1e-5) == same, step
+
+    with pytest.raises(SystemExit, match=rf"no checkpoint 12345 in .*it holds \[{steps[0]}, {steps[1]}\]"):
+        expert_cli.main([f"from_run={run_dir}", "step=12345"])
+    with pytest.raises(SystemExit, match="takes step, episodes, out, policy_out"):
+        expert_cli.main([f"from_run={run_dir}", "total_steps=5"])
+
+
 def test_nan_stops_the_run_naming_seed_and_step_and_keeps_the_checkpoint(tmp_path, capsys):
     run_dir = tmp_path / "nan"
     # A NaN reward scale poisons the first critic step (the warm-up chunk before it is finite).
