@@ -19,7 +19,7 @@ import numpy as np
 
 from arc_jax.demos import save_demos
 from arc_jax.evaluate import record, rollout
-from arc_jax.export import export_state
+from arc_jax.export import RESULTS_FILE, export_state
 from envs.registry import DEMO_DIR
 
 EXPERT_DIR = os.path.join(os.path.dirname(DEMO_DIR), "experts")
@@ -90,12 +90,13 @@ def export_expert(
         return lambda obs: trainer.agent.act_deterministic(actor, (obs - mean) / std)
 
     state = loaded.state
-    pick = lambda i: jax.tree_util.tree_map(lambda x: x[i], (state.agent.actor_params, state.obs_mean, state.obs_std))
-    score_fn = jax.jit(lambda params, k: rollout(trainer.env, det_policy(params), k, 20, T)["returns"])
-    scores = [np.asarray(score_fn(pick(i), jax.random.PRNGKey(2024))) for i in range(len(info["seeds"]))]
-    best = int(np.argmax([s.mean() for s in scores]))
+    per_seed_params = (state.agent.actor_params, state.obs_mean, state.obs_std)
+    score_fn = jax.jit(jax.vmap(lambda params, k: rollout(trainer.env, det_policy(params), k, 20, T)["returns"],
+                                in_axes=(0, None)))
+    scores = np.asarray(score_fn(per_seed_params, jax.random.PRNGKey(2024)))  # [seeds, 20]
+    best = int(np.argmax(scores.mean(axis=1)))
     score = scores[best]
-    actor, mean, std = pick(best)
+    actor, mean, std = jax.tree_util.tree_map(lambda x: x[best], per_seed_params)
 
     if stochastic_demos:  # the paper imitates trajectories of the expert's stochastic policy
         policy = lambda obs, k: trainer.agent.act(actor, (obs - mean) / std, k)
@@ -154,13 +155,13 @@ def export_expert(
 
 def _device_of(run_dir: str) -> str:
     """The device the run trained on (its results.json), else the one exporting."""
-    path = os.path.join(run_dir, "results.json")
+    path = os.path.join(run_dir, RESULTS_FILE)
     if os.path.exists(path):
         with open(path) as f:
             return json.load(f).get("device", "unknown")
-    from experiments.run import _device_description
+    from experiments.run import device_description
 
-    return _device_description()
+    return device_description()
 
 
 def _fmt(v) -> str:

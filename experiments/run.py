@@ -234,7 +234,7 @@ def prepare(run: RunSpec):
     return spec, demos, trainer, info
 
 
-def _device_description() -> str:
+def device_description() -> str:
     import jax
 
     d = jax.devices()[0]
@@ -407,7 +407,7 @@ def _results(run: RunSpec, trainer, info: dict, history: list[dict], last_eval, 
         "env_steps_per_s": env_steps / wall if wall > 0 else None,
         "completed": iteration >= trainer.total_iterations,
         "gradient_steps": int(history[-1]["gradient_steps"]) if history else 0,
-        "device": _device_description(),
+        "device": device_description(),
         "config_hash": info["config_hash"],
     }
 
