@@ -57,9 +57,10 @@ stage peers 150 python3 -m benchmarks.peers --env hopper --num-envs 128 --update
 stage seeds 150 python3 -m benchmarks.scaling --sweep seeds --num-envs 128 --seeds 1 8 32 \
   --out "$R/scaling_seeds_gpu.json"
 stage envs 200 python3 -m benchmarks.scaling --sweep envs --num-envs 1 16 256 4096 --out "$R/scaling_envs_gpu.json"
-# The end-to-end figure: hopper arc_gail, 1M env steps, 5 seeds, through the CLI (lead's `experiments.run`).
+# The end-to-end figure: hopper arc_gail, 1M env steps, 5 seeds, through the CLI: the README's hopper
+# command (disc_bn=batch, as docs/RESULTS.md advises for tasks that end at a fall).
 if [ -f experiments/run.py ]; then
-  stage e2e 420 python3 -m experiments.run env=hopper algo=arc_gail seeds=5 run_dir=runs/gpu/e2e \
+  stage e2e 420 python3 -m experiments.run env=hopper algo=arc_gail seeds=5 total_steps=1000000 disc_bn=batch run_dir=runs/gpu/e2e \
     time_budget_s=$(( BUDGET - ($(date +%s) - START) - 60 )) eval_every=100000 progress=false tensorboard=false
   for f in results.json metrics.jsonl table.md curves.png; do cp runs/gpu/e2e/$f "$R/e2e_$f" 2>/dev/null; done
 fi

@@ -103,6 +103,11 @@ def export_expert(
     else:
         policy = lambda obs, k: det_policy((actor, mean, std))(obs)
     demos = jax.device_get(jax.jit(lambda k: record(trainer.env, policy, k, episodes, T))(jax.random.PRNGKey(7)))
+    # Highest true return first: the imitation runs take the file's first `expert_episodes` (1 on the
+    # Mujoco tasks), and a stochastic expert that stands on most episodes may still fall on the first
+    # one recorded.
+    order = np.argsort(-np.asarray(demos["returns"]), kind="stable")
+    demos = {k: np.asarray(v)[order] for k, v in demos.items()}
     history = loaded.meta["history"]
     env_steps = history[-1]["env_steps"] if history else 0
     device = _device_of(run_dir)
@@ -114,7 +119,8 @@ def export_expert(
         returns=demos["returns"], lengths=demos["lengths"], env=env,
         source=(
             f"SAC expert (experiments.expert, our learner), {env_steps} env steps, "
-            f"{'stochastic' if stochastic_demos else 'deterministic'} policy rollouts, seed {seed}"
+            f"{'stochastic' if stochastic_demos else 'deterministic'} policy rollouts, seed {seed}, "
+            "ordered by return, best first"
         ),
         expert_deterministic_return_mean=float(score.mean()),
         expert_deterministic_return_std=float(score.std()),

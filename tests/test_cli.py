@@ -188,6 +188,10 @@ def test_expert_from_a_sac_runs_checkpoint(tmp_path, capsys):
     assert policy.meta["step"] == steps[0] and "per seed" in policy.meta["chosen_because"]
     demos = load_demos(str(demo_out), 1, 1, env="driving1d")
     assert demos.num_episodes == 3
+    # Best first (the imitation runs take the first episode), each episode kept whole.
+    assert np.all(np.diff(demos.returns) <= 0) and "best first" in demos.metadata["source"], demos.returns
+    ends = demos.dones[np.arange(3), demos.lengths - 1]
+    assert np.all((ends == 1) | (demos.lengths == demos.obs.shape[1])), (demos.lengths, ends)
     assert demos.metadata["expert_deterministic_return_mean"] == pytest.approx(policy.meta["deterministic_return_mean"])
     index = policy.meta["seed_index"]
     obs = demos.obs[:, 0]
@@ -295,6 +299,7 @@ def test_default_configs_are_the_specs_settings(env):
         assert cfg.total_steps == SPEC_TOTAL_STEPS[env] and cfg.expert_episodes == (1 if mujoco else 64)
         assert (cfg.batch_size, cfg.gamma, cfg.polyak, cfg.learn_alpha) == (256, 0.99, 0.995, False)
         assert cfg.normalise_obs == mujoco, (env, algo)  # the expert normaliser is for the Mujoco tasks
-        assert cfg.disc_bn == "running", (env, algo)  # not the reference's 'batch': docs/RESULTS.md says why
+        # The reference's 'batch' only where an episode ends at a fall: docs/RESULTS.md says why.
+        assert cfg.disc_bn == ("batch" if env in ("hopper", "walker2d", "ant") else "running"), (env, algo)
         if mujoco:
             assert cfg.episode_length == 1000

@@ -10,3 +10,4 @@ replay_size: 200000
 total_steps: 1000000
 expert_episodes: 1
 eval_every: 50000
+disc_bn: batch         # ARC's reward on the policy's batch alone: near 0, so a fall does not pay (docs/RESULTS.md, hopper)
