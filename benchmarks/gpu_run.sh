@@ -58,7 +58,7 @@ stage seeds 150 python3 -m benchmarks.scaling --sweep seeds --num-envs 128 --see
   --out "$R/scaling_seeds_gpu.json"
 stage envs 200 python3 -m benchmarks.scaling --sweep envs --num-envs 1 16 256 4096 --out "$R/scaling_envs_gpu.json"
 # The end-to-end figure: hopper arc_gail, 1M env steps, 5 seeds, through the CLI: the README's hopper
-# command (disc_bn=batch, as docs/RESULTS.md advises for tasks that end at a fall).
+# command (disc_bn=batch is hopper's default; named so that the figure does not move with a default).
 if [ -f experiments/run.py ]; then
   stage e2e 420 python3 -m experiments.run env=hopper algo=arc_gail seeds=5 total_steps=1000000 disc_bn=batch run_dir=runs/gpu/e2e \
     time_budget_s=$(( BUDGET - ($(date +%s) - START) - 60 )) eval_every=100000 progress=false tensorboard=false
