@@ -18,8 +18,7 @@ import jax
 import numpy as np
 
 from arc_jax.bridge.policy import write_policy_file
-
-RESULTS_FILE = "results.json"
+from arc_jax.runs import RESULTS_FILE
 
 
 def actor_layers(actor_params: dict) -> list[tuple[np.ndarray, np.ndarray]]:

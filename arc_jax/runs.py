@@ -18,6 +18,7 @@ from arc_jax.demos import Demos, load_demos
 from arc_jax.loop import Trainer, TrainState
 
 RUN_FILE = "run.json"
+RESULTS_FILE = "results.json"
 
 
 @dataclass

@@ -19,7 +19,8 @@ import numpy as np
 
 from arc_jax.demos import save_demos
 from arc_jax.evaluate import record, rollout
-from arc_jax.export import RESULTS_FILE, export_state
+from arc_jax.export import export_state
+from arc_jax.runs import RESULTS_FILE
 from envs.registry import DEMO_DIR
 
 EXPERT_DIR = os.path.join(os.path.dirname(DEMO_DIR), "experts")

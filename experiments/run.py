@@ -248,7 +248,7 @@ def train(run: RunSpec) -> dict:
     import jax
 
     from arc_jax import checkpoint
-    from arc_jax.runs import RUN_FILE
+    from arc_jax.runs import RESULTS_FILE, RUN_FILE
     from arc_jax.sharding import place_on_devices
 
     spec, demos, trainer, info = prepare(run)
@@ -341,7 +341,7 @@ def train(run: RunSpec) -> dict:
     if last_eval is None:  # resumed a finished run: evaluate once more
         last_eval = trainer.evaluate(state, jax.random.fold_in(eval_key, iteration))
     results = _results(run, trainer, info, history, last_eval, iteration)
-    checkpoint.write_json_atomic(os.path.join(run.run_dir, "results.json"), results)
+    checkpoint.write_json_atomic(os.path.join(run.run_dir, RESULTS_FILE), results)
     _plots(run, spec, demos, history, last_eval, info)
     table = results_table([results])
     with open(os.path.join(run.run_dir, "table.md"), "w") as f:
