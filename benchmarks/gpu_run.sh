@@ -67,5 +67,5 @@ fi
 
 ls "$R"/scaling_*_gpu.json >/dev/null 2>&1 && python3 -m benchmarks.plot "$R"/scaling_*_gpu.json --out "$R/scaling.png" \
   2>&1 | tee -a "$LOG"
-python3 -m benchmarks.plot --summary "$R"/*_gpu.json 2>&1 | tee "$R/summary.txt"
+ls "$R"/*_gpu.json >/dev/null 2>&1 && python3 -m benchmarks.plot --summary "$R"/*_gpu.json 2>&1 | tee "$R/summary.txt"
 echo "total $(( $(date +%s) - START ))s"

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from experiments.report import results_table
+
 CONF_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "conf")
 HYDRA_KEYS = (
     "seeds", "run_dir", "resume", "demo", "backend", "devices", "checkpoint_every", "progress",
@@ -452,59 +454,6 @@ def _plots(run: RunSpec, spec, demos, history: list[dict], last_eval, info: dict
         fig.tight_layout()
         fig.savefig(os.path.join(run.run_dir, "actions.png"), dpi=120)
         plt.close(fig)
-
-
-# -- tables ----------------------------------------------------------------------------------------
-def pool_results(results: list[dict]) -> list[dict]:
-    """One result per (env, algo, config, env steps): runs of the same setting with other seeds are
-    merged, so seeds added later (`seeds=[3,4]`) join the row of the first run's seeds.
-
-    Runs of one algorithm with different configs stay separate rows. A seed that two runs of the
-    same setting both hold is an error (the row would count it twice)."""
-    pooled: dict[tuple, dict] = {}
-    for r in results:
-        key = (r["env"], r["algo"], r.get("config_hash"), r["total_env_steps"])
-        if key not in pooled:
-            pooled[key] = {**r, "seeds": list(r["seeds"]), "eval_returns_per_seed": list(r["eval_returns_per_seed"])}
-            continue
-        row = pooled[key]
-        twice = sorted(set(row["seeds"]) & set(r["seeds"]))
-        if twice:
-            raise ValueError(f"two runs of {r['algo']} on {r['env']} with config {r.get('config_hash')} both hold "
-                             f"seed(s) {twice}; give each seed once")
-        row["seeds"] += list(r["seeds"])
-        row["eval_returns_per_seed"] += list(r["eval_returns_per_seed"])
-    for row in pooled.values():
-        per_seed = np.asarray(row["eval_returns_per_seed"], dtype=np.float64)
-        row["eval_return_mean"], row["eval_return_std"] = float(per_seed.mean()), float(per_seed.std())
-    rows = list(pooled.values())
-    names = [r["algo"] for r in rows]
-    for r in rows:  # one algorithm under two configs: name each row by its config
-        if names.count(r["algo"]) > 1:
-            r["label"] = f"{r['algo']} ({r.get('config_hash')})"
-    return rows
-
-
-def results_table(results: list[dict]) -> str:
-    """A markdown table in the layout of the paper's: mean ± std over seeds, expert row, ranks."""
-    if not results:
-        return "(no results)"
-    env = results[0]["env"]
-    ranked = sorted(results, key=lambda r: -r["eval_return_mean"])
-    rank = {id(r): i + 1 for i, r in enumerate(ranked)}
-    lines = [f"| method | {env} | rank | seeds | env steps |", "| --- | --- | --- | --- | --- |"]
-    expert = next((r for r in results if r.get("expert_return_mean") is not None), None)
-    if expert is not None:
-        lines.append(
-            f"| expert | {expert['expert_return_mean']:.2f} ± {expert.get('expert_return_std') or 0.0:.2f} | | | |"
-        )
-    for r in results:
-        name = r.get("label", r["algo"])
-        lines.append(
-            f"| {name} | {r['eval_return_mean']:.2f} ± {r['eval_return_std']:.2f} | {rank[id(r)]} | "
-            f"{len(r['seeds'])} | {r['total_env_steps']} |"
-        )
-    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:

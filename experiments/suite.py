@@ -3,7 +3,8 @@
     python -m experiments.suite env=fetch_reach algos=[arc_gail,gail] seeds=5 [out=DIR] [key=value ...]
 
 Each algorithm runs as `experiments.run` would, into `<out>/<algo>/`; `<out>/table.md` holds
-mean ± std over seeds per algorithm, the expert row and ranks. Other key=value arguments are
+mean ± std over seeds per algorithm, the expert row and ranks, and `<out>/curves.png` every
+algorithm's learning curve on one plot. Other key=value arguments are
 passed to every run. A finished algorithm (results.json present) is not run again.
 """
 
@@ -14,11 +15,8 @@ import os
 import sys
 import time
 
-from experiments.run import EXIT_BAD_INPUT, UsageError, _parse_value, compose, results_table, train
-
-PAPER_ORDER = (
-    "arc_f_max_rkl", "f_max_rkl", "naive_diff_f_max_rkl", "arc_gail", "gail", "naive_diff_gail", "bc",
-)
+from experiments.report import learning_curves, load_results, paper_rank, plot_curves, results_table
+from experiments.run import EXIT_BAD_INPUT, UsageError, _parse_value, compose, train
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -45,31 +43,26 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     results, timing = [], {}
     for run in runs:
-        done = os.path.join(run.run_dir, "results.json")
-        if os.path.exists(done):
-            with open(done) as f:
-                results.append(json.load(f))
+        if os.path.exists(os.path.join(run.run_dir, "results.json")):
+            results.append(load_results(run.run_dir))
             continue
         if os.path.exists(os.path.join(run.run_dir, "run.json")):
             run.resume = True  # a suite killed mid-run continues that run
         t = time.time()
         try:
-            results.append(train(run))
+            results.append({**train(run), "run_dir": run.run_dir})
         except UsageError as e:
             print(f"error: {e}", file=sys.stderr)
             return EXIT_BAD_INPUT
         timing[run.algo] = time.time() - t
-    table = results_table(sorted(results, key=_paper_rank))
+    table = results_table(sorted(results, key=paper_rank))
     os.makedirs(out, exist_ok=True)
     with open(os.path.join(out, "table.md"), "w") as f:
         f.write(table + "\n")
+    plot_curves(learning_curves(results), os.path.join(out, "curves.png"))
     print(table)
     print(f"\nwall clock per algorithm (s): {json.dumps({k: round(v, 1) for k, v in timing.items()})}; table in {out}")
     return 0
-
-
-def _paper_rank(result: dict) -> int:
-    return PAPER_ORDER.index(result["algo"]) if result["algo"] in PAPER_ORDER else len(PAPER_ORDER)
 
 
 if __name__ == "__main__":

@@ -1,51 +1,55 @@
-"""Build the paper-style table from finished run directories.
+"""Build the paper-style table, and optionally the learning curves, from finished run directories.
 
-    python -m experiments.table runs/a runs/b ... [--out table.md]
+    python -m experiments.table runs/a runs/b ... [--out table.md] [--curves curves.png]
 
 Runs are grouped by env; each env gets a table (mean ± std over seeds, expert row, ranks). Runs of
 one algorithm with the same config and budget but other seeds are pooled into one row, so seeds run
-later (`seeds=[3,4]`) join the first run's.
+later (`seeds=[3,4]`) join the first run's. `--curves` plots each row's evaluations over training
+(mean ± std over the row's seeds), one figure per env.
 """
 
 from __future__ import annotations
 
-import json
-import os
 import sys
 
-from experiments.run import pool_results, results_table
-from experiments.suite import _paper_rank
+from experiments.report import learning_curves, load_results, paper_rank, plot_curves, pool_results, results_table
+
+USAGE = "usage: python -m experiments.table RUN_DIR [RUN_DIR ...] [--out FILE] [--curves FILE.png]"
+
+
+def _take_option(argv: list[str], name: str) -> tuple[list[str], str | None]:
+    if name not in argv:
+        return argv, None
+    i = argv.index(name)
+    if i + 1 >= len(argv):
+        raise ValueError(f"{name} needs a file name")
+    return argv[:i] + argv[i + 2:], argv[i + 1]
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    out = None
-    if "--out" in argv:
-        i = argv.index("--out")
-        out = argv[i + 1]
-        argv = argv[:i] + argv[i + 2:]
-    if not argv:
-        print("usage: python -m experiments.table RUN_DIR [RUN_DIR ...] [--out FILE]", file=sys.stderr)
-        return 2
-    by_env: dict[str, list[dict]] = {}
-    for run_dir in argv:
-        path = os.path.join(run_dir, "results.json")
-        if not os.path.exists(path):
-            print(f"error: {run_dir} has no results.json (not a finished run)", file=sys.stderr)
-            return 2
-        with open(path) as f:
-            r = json.load(f)
-        by_env.setdefault(r["env"], []).append(r)
     try:
+        argv, out = _take_option(argv, "--out")
+        argv, curves_out = _take_option(argv, "--curves")
+        if not argv:
+            print(USAGE, file=sys.stderr)
+            return 2
+        results = [load_results(run_dir) for run_dir in argv]
+        by_env: dict[str, list[dict]] = {}
+        for r in results:
+            by_env.setdefault(r["env"], []).append(r)
         pooled = {env: pool_results(rs) for env, rs in by_env.items()}
-    except ValueError as e:
+        curves = learning_curves(results) if curves_out else None
+    except (ValueError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    text = "\n\n".join(results_table(sorted(rs, key=_paper_rank)) for rs in pooled.values())
+    text = "\n\n".join(results_table(sorted(rs, key=paper_rank)) for rs in pooled.values())
     print(text)
     if out:
         with open(out, "w") as f:
             f.write(text + "\n")
+    if curves:
+        print("curves: " + ", ".join(plot_curves(curves, curves_out)))
     return 0
 
 

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from experiments import action_profile as action_profile_cli
+from experiments import report
 from experiments import reward_probe as reward_probe_cli
 from experiments import run as run_cli
 from experiments import suite as suite_cli
@@ -228,6 +229,7 @@ def test_suite_and_table(tmp_path, capsys):
             *TOY[1:]]
     assert suite_cli.main(args) == 0
     table = (out / "table.md").read_text()
+    assert (out / "curves.png").stat().st_size > 0
     assert "| expert |" in table and "| gail |" in table and "| bc |" in table
     assert table.index("| gail |") < table.index("| bc |")  # the paper's row order
     capsys.readouterr()
@@ -271,6 +273,43 @@ def test_table_pools_seeds_of_one_setting(tmp_path, capsys):
     assert "-5.00 ± 0.00 | 2 | 1 |" in rows["gail (h2)"]
     assert table_cli.main([first, write("d", [1, 5], [-1.0, -1.0], "h1")]) == 2
     assert "seed(s) [1]" in capsys.readouterr().err
+
+
+def test_learning_curves_pool_seeds_at_shared_evaluations(tmp_path, capsys):
+    """A row's curve holds all its seeds at the evaluations its runs share; BC is drawn against its
+    gradient steps; --curves writes the plot."""
+    def write(name, algo, seeds, points, config_hash="h1"):  # points: {x: returns per seed}
+        d = tmp_path / name
+        d.mkdir()
+        final = points[max(points)]
+        (d / "results.json").write_text(json.dumps({
+            "env": "hopper", "algo": algo, "seeds": seeds, "eval_returns_per_seed": final,
+            "eval_return_mean": float(np.mean(final)), "eval_return_std": float(np.std(final)),
+            "total_env_steps": 0 if algo == "bc" else 300, "config_hash": config_hash, "wall_clock_s": 1.0,
+            "expert_return_mean": 3000.0, "expert_return_std": 10.0}))
+        key = "gradient_steps" if algo == "bc" else "env_steps"
+        (d / "metrics.jsonl").write_text("".join(
+            json.dumps({key: x, "eval_returns_per_seed": r}) + "\n" for x, r in points.items()))
+        return str(d)
+
+    first = write("a", "gail", [0, 1], {100: [1.0, 3.0], 200: [2.0, 4.0], 300: [5.0, 7.0]})
+    later = write("b", "gail", [2], {100: [5.0], 300: [9.0]})  # evaluated less often
+    arc = write("c", "arc_gail", [0], {100: [10.0], 300: [20.0]})
+    bc = write("d", "bc", [0], {50: [30.0]})
+    curves = report.learning_curves([report.load_results(d) for d in (first, later, arc, bc)])["hopper"]
+    assert [c["label"] for c in curves] == ["arc_gail", "gail", "bc"]  # the paper's row order
+    gail = curves[1]
+    assert gail["x"] == [100, 300] and gail["seeds"] == 3
+    assert gail["mean"] == pytest.approx([3.0, 7.0])
+    assert gail["std"] == pytest.approx([np.std([1, 3, 5]), np.std([5, 7, 9])])
+    assert curves[2]["x_key"] == "gradient_steps" and curves[2]["x"] == [50]
+    png = tmp_path / "curves.png"
+    assert table_cli.main([first, later, arc, bc, "--curves", str(png)]) == 0
+    assert png.stat().st_size > 0 and str(png) in capsys.readouterr().out
+    (tmp_path / "c" / "metrics.jsonl").unlink()
+    assert table_cli.main([first, arc, "--curves", str(png)]) == 2
+    assert "metrics.jsonl" in capsys.readouterr().err
+    assert table_cli.main([first, "--curves"]) == 2 and "--curves needs a file name" in capsys.readouterr().err
 
 
 SPEC_TOTAL_STEPS = {"hopper": 1_000_000, "ant": 3_000_000, "halfcheetah": 3_000_000, "walker2d": 5_000_000,
