@@ -15,7 +15,7 @@ import os
 import sys
 import time
 
-from experiments.report import learning_curves, load_results, paper_rank, plot_curves, results_table
+from experiments.report import RESULTS_JSON, learning_curves, load_results, paper_rank, plot_curves, results_table
 from experiments.run import EXIT_BAD_INPUT, UsageError, _parse_value, compose, train
 
 
@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     results, timing = [], {}
     for run in runs:
-        if os.path.exists(os.path.join(run.run_dir, "results.json")):
+        if os.path.exists(os.path.join(run.run_dir, RESULTS_JSON)):
             results.append(load_results(run.run_dir))
             continue
         if os.path.exists(os.path.join(run.run_dir, "run.json")):
