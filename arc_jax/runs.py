@@ -11,14 +11,15 @@ from __future__ import annotations
 import json
 import os
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-from arc_jax import checkpoint
-from arc_jax.config import TrainConfig
-from arc_jax.demos import Demos, load_demos
-from arc_jax.loop import Trainer, TrainState
+if TYPE_CHECKING:  # the file names below import without jax (experiments.report reads runs back)
+    from arc_jax.demos import Demos
+    from arc_jax.loop import Trainer, TrainState
 
 RUN_FILE = "run.json"
 RESULTS_FILE = "results.json"
+METRICS_FILE = "metrics.jsonl"
 
 
 @dataclass
@@ -40,6 +41,9 @@ def read_run_info(run_dir: str) -> dict:
 
 def build_trainer(info: dict) -> tuple[Trainer, Demos | None]:
     """The Trainer a run.json describes (env, algo, config, demos)."""
+    from arc_jax.config import TrainConfig
+    from arc_jax.demos import load_demos
+    from arc_jax.loop import Trainer
     from envs.registry import make_env
 
     cfg = TrainConfig.from_dict(info["config"])
@@ -52,6 +56,8 @@ def build_trainer(info: dict) -> tuple[Trainer, Demos | None]:
 
 def load_run(run_dir: str, step: int | None = None) -> LoadedRun:
     """Rebuild the trainer of a run and restore its latest (or given) checkpoint."""
+    from arc_jax import checkpoint
+
     info = read_run_info(run_dir)
     trainer, demos = build_trainer(info)
     target = trainer.init(info["seeds"])

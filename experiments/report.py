@@ -11,7 +11,8 @@ import os
 
 import numpy as np
 
-RESULTS_JSON, METRICS_JSONL = "results.json", "metrics.jsonl"  # arc_jax.runs' layout
+from arc_jax.runs import METRICS_FILE, RESULTS_FILE
+
 PAPER_ORDER = (
     "arc_f_max_rkl", "f_max_rkl", "naive_diff_f_max_rkl", "arc_gail", "gail", "naive_diff_gail", "bc",
 )
@@ -24,9 +25,9 @@ def paper_rank(result: dict) -> int:
 
 def load_results(run_dir: str) -> dict:
     """The run's results.json, with `run_dir` added; ValueError if the run has not finished."""
-    path = os.path.join(run_dir, RESULTS_JSON)
+    path = os.path.join(run_dir, RESULTS_FILE)
     if not os.path.exists(path):
-        raise ValueError(f"{run_dir} has no {RESULTS_JSON} (not a finished run)")
+        raise ValueError(f"{run_dir} has no {RESULTS_FILE} (not a finished run)")
     with open(path) as f:
         return {**json.load(f), "run_dir": run_dir}
 
@@ -100,7 +101,7 @@ def learning_curves(results: list[dict]) -> dict[str, list[dict]]:
         x_key = "gradient_steps" if row["algo"] == "bc" else "env_steps"
         per_run = []
         for r in members:
-            with open(os.path.join(r["run_dir"], METRICS_JSONL)) as f:
+            with open(os.path.join(r["run_dir"], METRICS_FILE)) as f:
                 lines = [json.loads(line) for line in f if line.strip()]
             per_run.append({int(m[x_key]): m["eval_returns_per_seed"] for m in lines})
         shared = sorted(set.intersection(*(set(p) for p in per_run)))

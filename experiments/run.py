@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from arc_jax.runs import METRICS_FILE, RESULTS_FILE, RUN_FILE
 from experiments.report import results_table
 
 CONF_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "conf")
@@ -250,7 +251,6 @@ def train(run: RunSpec) -> dict:
     import jax
 
     from arc_jax import checkpoint
-    from arc_jax.runs import RESULTS_FILE, RUN_FILE
     from arc_jax.sharding import place_on_devices
 
     spec, demos, trainer, info = prepare(run)
@@ -273,14 +273,14 @@ def train(run: RunSpec) -> dict:
             start_iteration, history, wall_before = meta["iteration"], meta["history"], meta["wall_clock_s"]
         # The metrics file restarts from the checkpoint's history: evaluations logged after the last
         # checkpoint by the killed process are redone, not duplicated.
-        with open(os.path.join(run.run_dir, "metrics.jsonl"), "w") as f:
+        with open(os.path.join(run.run_dir, METRICS_FILE), "w") as f:
             f.writelines(json.dumps(record) + "\n" for record in history)
     else:
         if os.path.exists(run_path):
             raise UsageError(f"{run.run_dir} already holds a run; pass resume=true to continue it or another run_dir")
         os.makedirs(run.run_dir, exist_ok=True)
         checkpoint.write_json_atomic(run_path, info)
-        with open(os.path.join(run.run_dir, "metrics.jsonl"), "w"):
+        with open(os.path.join(run.run_dir, METRICS_FILE), "w"):
             pass
     state = place_on_devices(state, run.devices)
 
@@ -382,7 +382,7 @@ def _progress(run: RunSpec, trainer, start_iteration: int):
 
 
 def _log(run: RunSpec, writer, record: dict, step: int) -> None:
-    with open(os.path.join(run.run_dir, "metrics.jsonl"), "a") as f:
+    with open(os.path.join(run.run_dir, METRICS_FILE), "a") as f:
         f.write(json.dumps(record) + "\n")
     if writer is not None:
         for k, v in record.items():

@@ -15,7 +15,8 @@ import os
 import sys
 import time
 
-from experiments.report import RESULTS_JSON, learning_curves, load_results, paper_rank, plot_curves, results_table
+from arc_jax.runs import RESULTS_FILE, RUN_FILE
+from experiments.report import learning_curves, load_results, paper_rank, plot_curves, results_table
 from experiments.run import EXIT_BAD_INPUT, UsageError, _parse_value, compose, train
 
 
@@ -43,10 +44,10 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     results, timing = [], {}
     for run in runs:
-        if os.path.exists(os.path.join(run.run_dir, RESULTS_JSON)):
+        if os.path.exists(os.path.join(run.run_dir, RESULTS_FILE)):
             results.append(load_results(run.run_dir))
             continue
-        if os.path.exists(os.path.join(run.run_dir, "run.json")):
+        if os.path.exists(os.path.join(run.run_dir, RUN_FILE)):
             run.resume = True  # a suite killed mid-run continues that run
         t = time.time()
         try:
