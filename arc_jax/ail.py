@@ -31,7 +31,7 @@ REWARD_TRANSFORMS: dict[str, Callable[[jax.Array], jax.Array]] = {
     "f_max_rkl": lambda logit: logit,
     "airl": lambda logit: logit,
 }
-BN_MODES = ("batch", "running")
+BN_MODES = ("batch", "running", "none")  # "none": a discriminator without batch norm
 
 
 def reward_from_logit(logit: jax.Array, transform: str, reward_scale: float = 1.0) -> jax.Array:

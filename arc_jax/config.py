@@ -42,7 +42,8 @@ class TrainConfig:
     # discriminator's (mixed expert + policy) training batches. "batch" is the reference's: the
     # statistics of the batch the reward is computed on, a batch of policy actions alone, which
     # normalises away what every policy sample shares; measured to lose the reward's signal
-    # (docs/RESULTS.md, `experiments.reward_probe`).
+    # (docs/RESULTS.md, `experiments.reward_probe`). "none": the ResNet has no batch norm, as in
+    # the reference's Mujoco configs (its Fetch configs use batch norm).
     disc_bn: str = "running"
     disc_pretrain_steps: int = 100
     reward_transform: str | None = None  # None: the algorithm's

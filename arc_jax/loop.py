@@ -110,7 +110,9 @@ class Trainer:
         self.disc = None
         if self.algo.discriminator is not None:
             self.disc = Discriminator(
-                make_discriminator(self.algo.discriminator, cfg.disc_hidden, cfg.disc_activation),
+                make_discriminator(
+                    self.algo.discriminator, cfg.disc_hidden, cfg.disc_activation, batch_norm=cfg.disc_bn != "none"
+                ),
                 lr=cfg.disc_lr,
                 beta1=cfg.disc_beta1,
                 gp_weight=cfg.gp_weight,

@@ -113,25 +113,31 @@ class ResNetDiscriminator(nn.Module):
     """ARC's discriminator: Linear(in, w), blocks h <- h + LeakyReLU(BatchNorm(Linear(h))), Linear(w, 1).
 
     train=True normalises with the batch's own statistics (and updates the running ones when the
-    `batch_stats` collection is mutable); train=False uses the running statistics.
+    `batch_stats` collection is mutable); train=False uses the running statistics. With
+    batch_norm=False the blocks are h <- h + LeakyReLU(Linear(h)) (the reference's Mujoco setting).
     """
 
     width: int = 128
     blocks: int = 2
+    batch_norm: bool = True
 
     @nn.compact
     def __call__(self, x: jax.Array, train: bool = True) -> jax.Array:
         h = nn.Dense(self.width)(x)
         for _ in range(self.blocks):
             z = nn.Dense(self.width)(h)
-            z = nn.BatchNorm(use_running_average=not train, momentum=0.9, epsilon=1e-5)(z)
+            if self.batch_norm:
+                z = nn.BatchNorm(use_running_average=not train, momentum=0.9, epsilon=1e-5)(z)
             h = h + nn.leaky_relu(z, negative_slope=0.2)
         return nn.Dense(1)(h)[..., 0]
 
 
-def make_discriminator(kind: str, hidden: Sequence[int] = (128, 128), act: str = "tanh") -> nn.Module:
+def make_discriminator(
+    kind: str, hidden: Sequence[int] = (128, 128), act: str = "tanh", batch_norm: bool = True
+) -> nn.Module:
+    """`batch_norm` concerns the ResNet only (the MLP has none)."""
     if kind == "mlp":
         return MLPDiscriminator(tuple(hidden), act)
     if kind == "resnet":
-        return ResNetDiscriminator(width=int(hidden[0]), blocks=len(hidden))
+        return ResNetDiscriminator(width=int(hidden[0]), blocks=len(hidden), batch_norm=batch_norm)
     raise ValueError(f"unknown discriminator '{kind}'; choose 'mlp' or 'resnet'")

@@ -58,9 +58,10 @@ stage seeds 150 python3 -m benchmarks.scaling --sweep seeds --num-envs 128 --see
   --out "$R/scaling_seeds_gpu.json"
 stage envs 200 python3 -m benchmarks.scaling --sweep envs --num-envs 1 16 256 4096 --out "$R/scaling_envs_gpu.json"
 # The end-to-end figure: hopper arc_gail, 1M env steps, 5 seeds, through the CLI: the README's hopper
-# command (disc_bn=batch is hopper's default; named so that the figure does not move with a default).
+# command at its defaults (the figure in RESULTS.md was measured with the earlier batch-norm discriminator,
+# disc_bn=batch disc_hidden=[128,128]; the default is now the reference's Mujoco one, one block, no batch norm).
 if [ -f experiments/run.py ]; then
-  stage e2e 420 python3 -m experiments.run env=hopper algo=arc_gail seeds=5 total_steps=1000000 disc_bn=batch run_dir=runs/gpu/e2e \
+  stage e2e 420 python3 -m experiments.run env=hopper algo=arc_gail seeds=5 total_steps=1000000 run_dir=runs/gpu/e2e \
     time_budget_s=$(( BUDGET - ($(date +%s) - START) - 60 )) eval_every=100000 progress=false tensorboard=false
   for f in results.json metrics.jsonl table.md curves.png; do cp runs/gpu/e2e/$f "$R/e2e_$f" 2>/dev/null; done
 fi

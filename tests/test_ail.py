@@ -164,6 +164,25 @@ def test_batch_norm_modes():
     np.testing.assert_allclose(running(obs_a[:1], action[:1]), running(obs_a, action)[:1], rtol=1e-6)
 
 
+def test_discriminator_without_batch_norm(driving_spec, toy_demos):
+    """disc_bn='none': the ResNet keeps its residual blocks but has no batch statistics, so a pair's
+    reward does not depend on the batch it is scored in, and training updates no statistics."""
+    trainer = Trainer(driving_spec, TrainConfig("arc_gail", **dict(TOY_SETTINGS, disc_bn="none")), toy_demos)
+    state = trainer.disc.init(jax.random.PRNGKey(0), 2)
+    assert state.batch_stats == {}
+    kernels = [k for k in state.params if k.startswith("Dense")]
+    assert len(kernels) == 2 + len(TrainConfig("arc_gail").disc_hidden), kernels
+    reward = trainer.disc.reward_fn(state, "f_max_rkl", 1.0)
+    obs_a, obs_b = jnp.array([[0.1], [0.2], [0.3]]), jnp.array([[0.1], [5.0], [-4.0]])
+    action = jnp.array([[0.1], [0.5], [-0.5]])
+    np.testing.assert_allclose(reward(obs_a, action)[0], reward(obs_b, action)[0], rtol=1e-6)
+    expert_x, policy_x = jnp.ones((8, 2)), jnp.zeros((8, 2))
+    new_state, _ = trainer.disc.update(state, expert_x, policy_x, jax.random.PRNGKey(1))
+    assert new_state.batch_stats == {}
+    with pytest.raises(ValueError, match="none"):
+        Discriminator(make_discriminator("resnet"), bn_mode="off")
+
+
 # -- every algorithm on the driving toy, through one entry point -----------------------------------------
 
 TINY = dict(TOY_SETTINGS, total_steps=3000, eval_every=3000, disc_pretrain_steps=20)

@@ -338,7 +338,12 @@ def test_default_configs_are_the_specs_settings(env):
         assert cfg.total_steps == SPEC_TOTAL_STEPS[env] and cfg.expert_episodes == (1 if mujoco else 64)
         assert (cfg.batch_size, cfg.gamma, cfg.polyak, cfg.learn_alpha) == (256, 0.99, 0.995, False)
         assert cfg.normalise_obs == mujoco, (env, algo)  # the expert normaliser is for the Mujoco tasks
-        # The reference's 'batch' only where an episode ends at a fall: docs/RESULTS.md says why.
-        assert cfg.disc_bn == ("batch" if env in ("hopper", "walker2d", "ant") else "running"), (env, algo)
+        # The ResNet discriminator: on the Mujoco tasks the reference's (one residual block, no batch
+        # norm); on Fetch two blocks with running statistics, as measured there (docs/RESULTS.md).
+        if family == "standard":
+            assert (cfg.disc_hidden, cfg.disc_bn) == ((128, 128), "running"), (env, algo)
+        else:
+            expected = ((128,), "none") if mujoco else ((128, 128), "running")
+            assert (cfg.disc_hidden, cfg.disc_bn) == expected, (env, algo)
         if mujoco:
             assert cfg.episode_length == 1000

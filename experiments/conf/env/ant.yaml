@@ -10,4 +10,8 @@ replay_size: 200000
 total_steps: 3000000
 expert_episodes: 1
 eval_every: 50000
-disc_bn: batch         # ARC's reward on the policy's batch alone: near 0, so a fall does not pay (docs/RESULTS.md, hopper)
+# The reference's Mujoco discriminator for the ResNet families (its configs' adv_irl.disc: one
+# residual block of 128, no batch norm; docs/RESULTS.md, "The reference's Mujoco discriminator").
+family_overrides:
+  arc: {disc_bn: none, disc_hidden: [128]}
+  naive: {disc_bn: none, disc_hidden: [128]}
