@@ -69,6 +69,8 @@ class Discriminator:
 
     def init(self, key: jax.Array, input_size: int) -> DiscState:
         variables = self.net.init(key, jnp.zeros((2, input_size)), train=False)
+        if self.bn_mode == "none" and variables.get("batch_stats"):
+            raise ValueError("disc batch-norm mode 'none' needs a discriminator built without batch norm")
         params = variables["params"]
         return DiscState(
             params=params,

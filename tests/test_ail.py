@@ -181,6 +181,8 @@ def test_discriminator_without_batch_norm(driving_spec, toy_demos):
     assert new_state.batch_stats == {}
     with pytest.raises(ValueError, match="none"):
         Discriminator(make_discriminator("resnet"), bn_mode="off")
+    with pytest.raises(ValueError, match="without batch norm"):  # the mode and the network must agree
+        Discriminator(make_discriminator("resnet"), bn_mode="none").init(jax.random.PRNGKey(0), 2)
 
 
 # -- every algorithm on the driving toy, through one entry point -----------------------------------------
