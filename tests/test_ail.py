@@ -171,7 +171,7 @@ def test_discriminator_without_batch_norm(driving_spec, toy_demos):
     state = trainer.disc.init(jax.random.PRNGKey(0), 2)
     assert state.batch_stats == {}
     kernels = [k for k in state.params if k.startswith("Dense")]
-    assert len(kernels) == 2 + len(TrainConfig("arc_gail").disc_hidden), kernels
+    assert len(kernels) == 2 + len(trainer.cfg.disc_hidden), kernels
     reward = trainer.disc.reward_fn(state, "f_max_rkl", 1.0)
     obs_a, obs_b = jnp.array([[0.1], [0.2], [0.3]]), jnp.array([[0.1], [5.0], [-4.0]])
     action = jnp.array([[0.1], [0.5], [-0.5]])
