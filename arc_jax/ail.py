@@ -1,7 +1,9 @@
 """Adversarial imitation: discriminator state, its loss (BCE + gradient penalty), and AIL rewards.
 
-The discriminator sees x = [normalised obs, action] and outputs a logit l, clipped to [-10, 10];
-D = sigmoid(l). Expert pairs are labelled 1, policy (replay) pairs 0. The two-sided gradient
+The discriminator sees x = [normalised obs, action] and outputs a logit l, clipped to [-10, 10]
+(`logit_clip`, the SPEC's and the reference's 10) in its loss and in the reward; D = sigmoid(l).
+Beyond the clip the reward is flat in the action: such pairs give the ARC actor no reward
+gradient. Expert pairs are labelled 1, policy (replay) pairs 0. The two-sided gradient
 penalty 4.0 * mean (||grad_x l(x_hat)|| - 1)^2 is taken on random interpolates x_hat.
 
 Rewards from the logit (times `reward_scale`):
@@ -34,11 +36,13 @@ REWARD_TRANSFORMS: dict[str, Callable[[jax.Array], jax.Array]] = {
 BN_MODES = ("batch", "running", "none")  # "none": a discriminator without batch norm
 
 
-def reward_from_logit(logit: jax.Array, transform: str, reward_scale: float = 1.0) -> jax.Array:
-    """The AIL reward of a (raw) logit: the logit is clipped to [-10, 10] first."""
+def reward_from_logit(
+    logit: jax.Array, transform: str, reward_scale: float = 1.0, clip: float = LOGIT_CLIP
+) -> jax.Array:
+    """The AIL reward of a (raw) logit: the logit is clipped to [-clip, clip] first."""
     if transform not in REWARD_TRANSFORMS:
         raise ValueError(f"unknown reward transform '{transform}'; choose one of {sorted(REWARD_TRANSFORMS)}")
-    return reward_scale * REWARD_TRANSFORMS[transform](jnp.clip(logit, -LOGIT_CLIP, LOGIT_CLIP))
+    return reward_scale * REWARD_TRANSFORMS[transform](jnp.clip(logit, -clip, clip))
 
 
 @struct.dataclass
@@ -59,10 +63,14 @@ class Discriminator:
         beta1: float = 0.0,
         gp_weight: float = 4.0,
         bn_mode: str = "running",
+        logit_clip: float = LOGIT_CLIP,
     ):
         if bn_mode not in BN_MODES:
             raise ValueError(f"unknown disc batch-norm mode '{bn_mode}'; choose one of {BN_MODES}")
+        if not logit_clip > 0:
+            raise ValueError(f"logit_clip must be positive, got {logit_clip}")
         self.net = net
+        self.logit_clip = float(logit_clip)
         self.opt = optax.adam(lr, b1=beta1)
         self.gp_weight = gp_weight
         self.bn_mode = bn_mode
@@ -99,7 +107,7 @@ class Discriminator:
         def reward(obs: jax.Array, action: jax.Array) -> jax.Array:
             x = jnp.concatenate([obs, action], axis=-1)
             logit, _ = self.logits(state.params, state.batch_stats, x, train=train)
-            return reward_from_logit(logit, transform, reward_scale)
+            return reward_from_logit(logit, transform, reward_scale, self.logit_clip)
 
         return reward
 
@@ -107,7 +115,7 @@ class Discriminator:
         """BCE (expert 1, policy 0) + gradient penalty. expert_x, policy_x: [B, o + a]."""
         x = jnp.concatenate([expert_x, policy_x], axis=0)
         logit, new_stats = self.logits(params, batch_stats, x, train=True)
-        logit = jnp.clip(logit, -LOGIT_CLIP, LOGIT_CLIP)
+        logit = jnp.clip(logit, -self.logit_clip, self.logit_clip)
         n = expert_x.shape[0]
         expert_logit, policy_logit = logit[:n], logit[n:]
         bce = 0.5 * (jnp.mean(jax.nn.softplus(-expert_logit)) + jnp.mean(jax.nn.softplus(policy_logit)))

@@ -7,6 +7,9 @@ import hashlib
 import json
 from dataclasses import dataclass
 
+# setting -> the default it was added with (see TrainConfig.hash)
+_ADDED_LATER = {"logit_clip": 10.0}
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -46,6 +49,9 @@ class TrainConfig:
     # the reference's Mujoco configs (its Fetch configs use batch norm).
     disc_bn: str = "running"
     disc_pretrain_steps: int = 100
+    # |logit| bound in the discriminator's loss and the reward (SPEC: 10); beyond it the reward is
+    # flat in the action (experiments.reward_probe reports the share of policy pairs there)
+    logit_clip: float = 10.0
     reward_transform: str | None = None  # None: the algorithm's
     reward_scale: float = 1.0
     # data
@@ -77,6 +83,11 @@ class TrainConfig:
         return cls(**out)
 
     def hash(self) -> str:
-        """A short stable digest, stored in checkpoints and exports to tell configs apart."""
-        blob = json.dumps(self.to_dict(), sort_keys=True, default=str).encode()
+        """A short stable digest, stored in checkpoints and exports to tell configs apart.
+
+        Settings added after checkpoints were first written (`_ADDED_LATER`) count only when they
+        differ from the default they were added with, so earlier runs keep their hash and resume.
+        """
+        d = {k: v for k, v in self.to_dict().items() if k not in _ADDED_LATER or v != _ADDED_LATER[k]}
+        blob = json.dumps(d, sort_keys=True, default=str).encode()
         return hashlib.sha256(blob).hexdigest()[:16]

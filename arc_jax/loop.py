@@ -117,6 +117,7 @@ class Trainer:
                 beta1=cfg.disc_beta1,
                 gp_weight=cfg.gp_weight,
                 bn_mode=cfg.disc_bn,
+                logit_clip=cfg.logit_clip,
             )
         self.transform = cfg.reward_transform or self.algo.transform
         self._compiled: dict = {}

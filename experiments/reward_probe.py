@@ -15,8 +15,10 @@ the probe prints the mean logit of
 - `policy_running`: the running statistics (the reward in `running` mode);
 
 and the action gradient of the logit in each mode: the mean per-sample norm and the norm of the
-batch-mean gradient (the part that moves the whole policy). The MLP discriminator of standard AIL
-has no batch norm: its three policy modes agree. Writes the rows to `out` (default
+batch-mean gradient (the part that moves the whole policy), and the fraction of policy pairs whose
+logit lies beyond the reward's clip (|l| >= `logit_clip`, 10 by default: their reward is flat in
+the action, so they give the ARC actor no gradient). The MLP discriminator of standard AIL has no
+batch norm: its three policy modes agree. Writes the rows to `out` (default
 RUN_DIR/reward_probe.json).
 """
 
@@ -57,10 +59,11 @@ def probe_seed(trainer, state, key: jax.Array) -> dict:
         "disc_expert": float(jnp.mean(mixed_disc[:n])),
         "expert_alone": float(jnp.mean(logits(expert_x, True))),
     }
-    batch = action.shape[0]
     for name, fn in modes.items():
-        total, grad = jax.value_and_grad(lambda a, fn=fn: jnp.sum(fn(jnp.concatenate([replay.obs, a], -1))))(action)
-        row[f"policy_{name}"] = float(total) / batch
+        policy_logits, vjp = jax.vjp(lambda a, fn=fn: fn(jnp.concatenate([replay.obs, a], -1)), action)
+        (grad,) = vjp(jnp.ones_like(policy_logits))
+        row[f"policy_{name}"] = float(jnp.mean(policy_logits))
+        row[f"clipped_{name}"] = float(jnp.mean(jnp.abs(policy_logits) >= disc.logit_clip))
         row[f"grad_{name}_per_sample"] = float(jnp.mean(jnp.linalg.norm(grad, axis=-1)))
         row[f"grad_{name}_batch_mean"] = float(jnp.linalg.norm(jnp.mean(grad, axis=0)))
     return row
@@ -99,13 +102,15 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     keys = ["disc_expert", "disc_replay", "expert_alone", "policy_alone", "policy_mixed", "policy_running"]
-    print("| seed | env steps | " + " | ".join(keys) + " | grad alone (sample / mean) | grad mixed | grad running |")
-    print("| --- " * (len(keys) + 5) + "|")
+    print("| seed | env steps | " + " | ".join(keys) + " | grad alone (sample / mean) | grad mixed | grad running"
+          " | clipped alone / mixed / running |")
+    print("| --- " * (len(keys) + 6) + "|")
     for r in rows:
         grads = [f"{r[f'grad_{m}_per_sample']:.3g} / {r[f'grad_{m}_batch_mean']:.3g}"
                  for m in ("alone", "mixed", "running")]
+        clipped = " / ".join(f"{r[f'clipped_{m}']:.3f}" for m in ("alone", "mixed", "running"))
         print(f"| {r['seed']} | {r['env_steps']} | " + " | ".join(f"{r[k]:.2f}" for k in keys) + " | "
-              + " | ".join(grads) + " |")
+              + " | ".join(grads) + f" | {clipped} |")
     out = opts["out"] or os.path.join(run_dir, "reward_probe.json")
     with open(out, "w") as f:
         json.dump(rows, f, indent=1)

@@ -71,6 +71,31 @@ def test_reward_transforms_at_chosen_logits():
         reward_from_logit(logits, "nope")
 
 
+def test_logit_clip_bounds_the_reward_and_its_action_gradient():
+    # A linear discriminator l(obs, a) = w.x + b with the pair's logit at -15: beyond the default
+    # clip the reward is -10 and flat in the action; with logit_clip=20 it is l and moves with a.
+    net = MLPDiscriminator(hidden=())
+    w = jnp.array([[0.0], [2.0]])  # the logit's slope in the action is 2
+    for clip, value, slope in ((10.0, -10.0, 0.0), (20.0, -15.0, 2.0)):
+        disc = Discriminator(net, logit_clip=clip)
+        state = disc.init(jax.random.PRNGKey(0), 2)
+        params = jax.tree_util.tree_map(lambda x: x, state.params)
+        params["MLP_0"]["Dense_0"]["kernel"] = w
+        params["MLP_0"]["Dense_0"]["bias"] = jnp.array([-15.0])
+        reward_fn = disc.reward_fn(state.replace(params=params), "f_max_rkl", 1.0)
+        obs, action = jnp.zeros((1, 1)), jnp.zeros((1, 1))
+        r, grad = jax.value_and_grad(lambda a, f=reward_fn, o=obs: jnp.sum(f(o, a)))(action)
+        np.testing.assert_allclose(r, value, rtol=1e-6)
+        np.testing.assert_allclose(grad, [[slope]], rtol=1e-6)
+        # the loss clips at the same bound: a policy logit of -15 costs softplus(-clip) or softplus(-15)
+        _, (_, metrics) = disc.loss(params, state.batch_stats, jnp.zeros((1, 2)) + 20.0, jnp.zeros((1, 2)),
+                                    jax.random.PRNGKey(1))
+        np.testing.assert_allclose(metrics["policy_logit"], value, rtol=1e-6)
+    np.testing.assert_allclose(reward_from_logit(jnp.array([15.0]), "airl", clip=20.0), [15.0])
+    with pytest.raises(ValueError, match="logit_clip must be positive"):
+        Discriminator(net, logit_clip=0.0)
+
+
 def test_gradient_penalty_of_a_linear_discriminator():
     # hidden=() makes the MLP discriminator one Dense layer: l(x) = w.x + b, so ||grad_x l|| = ||w||.
     disc = Discriminator(MLPDiscriminator(hidden=()), gp_weight=4.0)

@@ -77,6 +77,7 @@ def test_fetch_reach_run_writes_every_file(tmp_path):
     rows = json.loads((run_dir / "reward_probe.json").read_text())
     assert [r["seed"] for r in rows] == [0, 1] and all(r["env_steps"] == 200 for r in rows)
     assert all(np.isfinite(v) for r in rows for v in r.values())
+    assert all(0 <= r[f"clipped_{m}"] <= 1 for r in rows for m in ("alone", "mixed", "running"))
 
 
 def test_killed_run_resumes_to_the_same_numbers(tmp_path):
@@ -239,7 +240,7 @@ def test_suite_and_table(tmp_path, capsys):
     # GAIL's MLP discriminator has no batch norm: the probe's three reward modes must agree.
     assert reward_probe_cli.main([str(out / "gail"), "batches=1", f"out={tmp_path / 'probe.json'}"]) == 0
     row = json.loads((tmp_path / "probe.json").read_text())[0]
-    for key in ("policy_", "grad_{}_per_sample", "grad_{}_batch_mean"):
+    for key in ("policy_", "clipped_", "grad_{}_per_sample", "grad_{}_batch_mean"):
         a, b, c = (row[key.format(m) if "{}" in key else key + m] for m in ("alone", "mixed", "running"))
         assert a == pytest.approx(b, rel=1e-4, abs=1e-5) and a == pytest.approx(c, rel=1e-4, abs=1e-5), key
     assert row["disc_expert"] == pytest.approx(row["expert_alone"], rel=1e-4, abs=1e-5)

@@ -301,3 +301,17 @@ def test_actor_log_std_is_clipped():
         np.testing.assert_allclose(log_std, bound)
     _, log_std = actor.apply(params, obs)
     assert float(jnp.max(log_std)) < LOG_STD_MAX and float(jnp.min(log_std)) > LOG_STD_MIN
+
+
+def test_config_hash_of_earlier_runs_is_kept():
+    # A run recorded before `logit_clip` existed (docs/results): its run.json has no such key, and
+    # its config must still hash to the stored value, or its checkpoints would refuse to resume.
+    import json
+    import pathlib
+
+    run_json = pathlib.Path(__file__).parents[1] / "docs/results/halfcheetah_100k_refdisc_cpu/arc_gail/run.json"
+    info = json.loads(run_json.read_text())
+    assert "logit_clip" not in info["config"]
+    cfg = TrainConfig.from_dict(info["config"])
+    assert cfg.logit_clip == 10.0 and cfg.hash() == info["config_hash"]
+    assert cfg.replace(logit_clip=20.0).hash() != info["config_hash"]  # a change that matters is seen
