@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import json
+import pathlib
 
 import jax
 import jax.numpy as jnp
@@ -306,9 +308,6 @@ def test_actor_log_std_is_clipped():
 def test_config_hash_of_earlier_runs_is_kept():
     # A run recorded before `logit_clip` existed (docs/results): its run.json has no such key, and
     # its config must still hash to the stored value, or its checkpoints would refuse to resume.
-    import json
-    import pathlib
-
     run_json = pathlib.Path(__file__).parents[1] / "docs/results/halfcheetah_100k_refdisc_cpu/arc_gail/run.json"
     info = json.loads(run_json.read_text())
     assert "logit_clip" not in info["config"]
