@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pytest
+from omegaconf import OmegaConf
 
 from arc_jax.demos import DemoError, load_demos, normaliser, save_demos
 from envs import driving1d
+from envs.registry import DEMO_DIR
+
+CONF_ENV_DIR = os.path.join(os.path.dirname(__file__), os.pardir, "experiments", "conf", "env")
 
 N, T = 2, 5
 
@@ -140,3 +145,18 @@ def test_driving_demos_are_the_expert(toy_demos):
     np.testing.assert_allclose(t["next_obs"], np.minimum(t["obs"] + t["actions"], 1.0), atol=1e-5)
     assert np.all(toy_demos.dones[np.arange(toy_demos.num_episodes), toy_demos.lengths - 1] == 1.0)
     assert toy_demos.returns.max() > -1e-3  # the expert's return is ~0
+
+
+@pytest.mark.parametrize("env", sorted(f[:-5] for f in os.listdir(CONF_ENV_DIR) if f.endswith(".yaml")))
+def test_shipped_demos_the_runs_use_are_not_the_falls(env):
+    """The runs imitate the file's first `expert_episodes` (1 on the Mujoco tasks): those must be the
+    expert at its level, not a fall (ant's file once began with a 9-step episode of return -0.2)."""
+    path = os.path.join(DEMO_DIR, f"{env}.npz")
+    if not os.path.exists(path):
+        pytest.skip(f"no shipped demo file for {env}")
+    n = int(OmegaConf.load(os.path.join(CONF_ENV_DIR, f"{env}.yaml"))["expert_episodes"])
+    with np.load(path) as data:
+        returns = data["returns"]
+    assert n <= len(returns)
+    used = float(returns[:n].mean())
+    assert used >= float(returns.mean() - returns.std()) - 1e-6, (env, used, returns[:n])
