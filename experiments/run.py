@@ -233,6 +233,11 @@ def prepare(run: RunSpec):
         "config_hash": run.config.hash(),
         "expert_return_mean": None if demos is None else float(np.mean(demos.returns)),
         "expert_return_std": None if demos is None else float(np.std(demos.returns)),
+        # The file's mean above; this one is of the first `expert_episodes`, the ones imitated.
+        "imitated_return_mean": (
+            float(np.mean(demos.returns[: run.config.expert_episodes])) if demos is not None and algo.imitation
+            else None
+        ),
     }
     return spec, demos, trainer, info
 
@@ -405,6 +410,7 @@ def _results(run: RunSpec, trainer, info: dict, history: list[dict], last_eval, 
         "eval_episodes_per_seed": int(np.asarray(last_eval["returns"]).shape[1]),
         "expert_return_mean": info["expert_return_mean"],
         "expert_return_std": info["expert_return_std"],
+        "imitated_return_mean": info.get("imitated_return_mean"),
         "wall_clock_s": wall,
         "env_steps_per_s": env_steps / wall if wall > 0 else None,
         "completed": iteration >= trainer.total_iterations,

@@ -58,6 +58,10 @@ def test_fetch_reach_run_writes_every_file(tmp_path):
     assert results["eval_return_mean"] == pytest.approx(np.mean(results["eval_returns_per_seed"]), rel=1e-6)
     assert results["eval_return_std"] == pytest.approx(np.std(results["eval_returns_per_seed"]), rel=1e-5, abs=1e-9)
     assert results["expert_return_mean"] < 0  # the demos' return: -distance summed
+    with np.load(os.path.join(ROOT, "envs", "demos", "fetch_reach.npz")) as demo_file:
+        n = json.loads((run_dir / "run.json").read_text())["config"]["expert_episodes"]
+        used = demo_file["returns"][:n]
+    assert results["imitated_return_mean"] == pytest.approx(float(used.mean()), rel=1e-6)
     lines = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines()]
     assert [x["env_steps"] for x in lines] == [100, 200]
     info = json.loads((run_dir / "run.json").read_text())
