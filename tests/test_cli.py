@@ -45,7 +45,7 @@ def _cli(args: list[str], **kwargs) -> subprocess.CompletedProcess:
 def test_fetch_reach_run_writes_every_file(tmp_path):
     run_dir = tmp_path / "reach"
     argv = ["env=fetch_reach", "algo=arc_gail", "seeds=2", "total_steps=200", "eval_every=100", "loops=2",
-            "critic_steps=2", f"run_dir={run_dir}", *TINY]
+            "critic_steps=2", "expert_episodes=2", f"run_dir={run_dir}", *TINY]  # 2 of the file's 64 demos
     assert run_cli.main(argv) == 0
     for name in ("run.json", "metrics.jsonl", "curves.png", "actions.png", "results.json", "table.md"):
         assert (run_dir / name).is_file(), name
@@ -58,13 +58,13 @@ def test_fetch_reach_run_writes_every_file(tmp_path):
     assert results["eval_return_mean"] == pytest.approx(np.mean(results["eval_returns_per_seed"]), rel=1e-6)
     assert results["eval_return_std"] == pytest.approx(np.std(results["eval_returns_per_seed"]), rel=1e-5, abs=1e-9)
     assert results["expert_return_mean"] < 0  # the demos' return: -distance summed
-    with np.load(os.path.join(ROOT, "envs", "demos", "fetch_reach.npz")) as demo_file:
-        n = json.loads((run_dir / "run.json").read_text())["config"]["expert_episodes"]
-        used = demo_file["returns"][:n]
+    info = json.loads((run_dir / "run.json").read_text())
+    with np.load(info["demo"]) as demo_file:  # the file the run imitated, its first expert_episodes
+        used = demo_file["returns"][: info["config"]["expert_episodes"]]
     assert results["imitated_return_mean"] == pytest.approx(float(used.mean()), rel=1e-6)
+    assert results["imitated_return_mean"] != pytest.approx(results["expert_return_mean"], rel=1e-6)
     lines = [json.loads(x) for x in (run_dir / "metrics.jsonl").read_text().splitlines()]
     assert [x["env_steps"] for x in lines] == [100, 200]
-    info = json.loads((run_dir / "run.json").read_text())
     assert info["config"]["critic_steps"] == 2 and info["config"]["actor_lr"] == 1e-4  # CLI over algo file
 
     # The action-magnitude analysis reads the same run back: 20-step profiles, the expert's front-loaded.

@@ -7,13 +7,11 @@ import os
 
 import numpy as np
 import pytest
-from omegaconf import OmegaConf
 
 from arc_jax.demos import DemoError, load_demos, normaliser, save_demos
 from envs import driving1d
-from envs.registry import DEMO_DIR
-
-CONF_ENV_DIR = os.path.join(os.path.dirname(__file__), os.pardir, "experiments", "conf", "env")
+from envs.registry import DEMO_DIR, KNOWN_ENVS
+from experiments.run import compose
 
 N, T = 2, 5
 
@@ -147,14 +145,14 @@ def test_driving_demos_are_the_expert(toy_demos):
     assert toy_demos.returns.max() > -1e-3  # the expert's return is ~0
 
 
-@pytest.mark.parametrize("env", sorted(f[:-5] for f in os.listdir(CONF_ENV_DIR) if f.endswith(".yaml")))
+@pytest.mark.parametrize("env", KNOWN_ENVS)
 def test_shipped_demos_the_runs_use_are_not_the_falls(env):
     """The runs imitate the file's first `expert_episodes` (1 on the Mujoco tasks): those must be the
     expert at its level, not a fall (ant's file once began with a 9-step episode of return -0.2)."""
     path = os.path.join(DEMO_DIR, f"{env}.npz")
     if not os.path.exists(path):
         pytest.skip(f"no shipped demo file for {env}")
-    n = int(OmegaConf.load(os.path.join(CONF_ENV_DIR, f"{env}.yaml"))["expert_episodes"])
+    n = compose([f"env={env}"]).config.expert_episodes  # what a run of that env resolves to
     with np.load(path) as data:
         returns = data["returns"]
     assert n <= len(returns)
