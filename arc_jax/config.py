@@ -8,7 +8,7 @@ import json
 from dataclasses import dataclass
 
 # setting -> the default it was added with (see TrainConfig.hash)
-_ADDED_LATER = {"logit_clip": 10.0}
+_ADDED_LATER = {"logit_clip": 10.0, "obs_std_floor": 0.0}
 
 
 @dataclass(frozen=True)
@@ -57,6 +57,10 @@ class TrainConfig:
     # data
     expert_episodes: int = 64
     normalise_obs: bool = True
+    # lower bound on the normaliser's per-dimension std (0: none). An expert that barely moves in a
+    # dimension (ant's torso height and orientation while it stands: std 0.026 and 0.002) otherwise
+    # puts any other state hundreds of stds away, which saturates the discriminator
+    obs_std_floor: float = 0.0
     # behaviour cloning: total_steps counts gradient steps
     bc_batch_size: int = 256
     # evaluation

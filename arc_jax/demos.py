@@ -189,9 +189,14 @@ def _check(
         raise DemoError(f"{path}: 'actions' must lie in [-1, 1] (the env's action space)")
 
 
-def normaliser(demos_obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-dimension mean and std of expert observations [M, obs_dim]; a std of 0 becomes 1."""
+def normaliser(demos_obs: np.ndarray, std_floor: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Per-dimension mean and std of expert observations [M, obs_dim].
+
+    The std is raised to at least `std_floor`; one that is still 0 (a constant dimension) becomes 1.
+    """
+    if std_floor < 0:
+        raise ValueError(f"obs_std_floor must be >= 0, got {std_floor}")
     mean = np.mean(demos_obs, axis=0).astype(np.float32)
-    std = np.std(demos_obs, axis=0).astype(np.float32)
+    std = np.maximum(np.std(demos_obs, axis=0), std_floor)
     std = np.where(std < 1e-8, 1.0, std).astype(np.float32)
     return mean, std

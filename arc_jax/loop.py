@@ -81,7 +81,7 @@ class Trainer:
         obs_dim, act_dim = spec.obs_size, spec.action_size
         if demos is not None and self.algo.imitation:
             expert = demos.transitions(cfg.expert_episodes)
-            mean, std = normaliser(expert["obs"]) if cfg.normalise_obs else (None, None)
+            mean, std = normaliser(expert["obs"], cfg.obs_std_floor) if cfg.normalise_obs else (None, None)
             self.expert_obs = jnp.asarray(expert["obs"])
             self.expert_actions = jnp.asarray(expert["actions"])
         else:
