@@ -9,6 +9,8 @@
 # Optional environment: BUDGET_S (default 480 s of stages), STAGES (default "throughput peers"; the
 # names: throughput peers envs seeds e2e). A stage whose estimate no longer fits is skipped and said
 # so. "e2e" is the hopper arc_gail 1M-step, 5-seed run through the CLI; it needs a call of its own.
+# It asks for 420 s of the budget (E2E_NEED_S lowers that: a shorter run stops at its time budget
+# and reports the env steps it reached).
 #
 # Outputs, all under $OUT (at most 8 files come back): throughput_gpu.json, peers_gpu.json,
 # scaling_envs_gpu.json, scaling_seeds_gpu.json, scaling.png, log.txt, summary.txt; the e2e stage (a call
@@ -61,7 +63,7 @@ stage envs 200 python3 -m benchmarks.scaling --sweep envs --num-envs 1 16 256 40
 # command at its defaults (the figure in RESULTS.md was measured with the earlier batch-norm discriminator,
 # disc_bn=batch disc_hidden=[128,128]; the default is now the reference's Mujoco one, one block, no batch norm).
 if [ -f experiments/run.py ]; then
-  stage e2e 420 python3 -m experiments.run env=hopper algo=arc_gail seeds=5 total_steps=1000000 run_dir=runs/gpu/e2e \
+  stage e2e "${E2E_NEED_S:-420}" python3 -m experiments.run env=hopper algo=arc_gail seeds=5 total_steps=1000000 run_dir=runs/gpu/e2e \
     time_budget_s=$(( BUDGET - ($(date +%s) - START) - 60 )) eval_every=100000 progress=false tensorboard=false
   for f in results.json metrics.jsonl table.md curves.png; do cp runs/gpu/e2e/$f "$R/e2e_$f" 2>/dev/null; done
 fi
