@@ -194,8 +194,6 @@ def normaliser(demos_obs: np.ndarray, std_floor: float = 0.0) -> tuple[np.ndarra
 
     The std is raised to at least `std_floor`; one that is still 0 (a constant dimension) becomes 1.
     """
-    if std_floor < 0:
-        raise ValueError(f"obs_std_floor must be >= 0, got {std_floor}")
     mean = np.mean(demos_obs, axis=0).astype(np.float32)
     std = np.maximum(np.std(demos_obs, axis=0), std_floor)
     std = np.where(std < 1e-8, 1.0, std).astype(np.float32)

@@ -132,6 +132,8 @@ class Trainer:
             )
         if algo.imitation and demos is None:
             raise ConfigError(f"algo '{algo.name}' learns from demonstrations: give a demo file")
+        if cfg.obs_std_floor < 0:
+            raise ConfigError(f"obs_std_floor must be >= 0 (0: no floor), got {cfg.obs_std_floor}")
         if algo.learner == "bc":
             return
         if cfg.train_every % cfg.num_envs:

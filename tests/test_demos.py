@@ -8,7 +8,9 @@ import os
 import numpy as np
 import pytest
 
+from arc_jax.config import TrainConfig
 from arc_jax.demos import DemoError, load_demos, normaliser, save_demos
+from arc_jax.loop import Trainer
 from envs import driving1d
 from envs.registry import DEMO_DIR, KNOWN_ENVS
 from experiments.run import compose
@@ -143,19 +145,15 @@ def test_normaliser_std_floor_raises_only_the_small_stds():
     _, floored = normaliser(obs, std_floor=0.1)
     np.testing.assert_allclose(floored, [0.1, 0.1, plain[2]], rtol=1e-6)  # the constant one too
     assert plain[1] < 0.02 and plain[0] == 1.0
-    with pytest.raises(ValueError, match="obs_std_floor must be >= 0"):
-        normaliser(obs, std_floor=-1.0)
 
 
 def test_obs_std_floor_reaches_the_trainer_and_keeps_old_hashes(driving_spec, toy_demos):
-    from arc_jax.config import TrainConfig
-    from arc_jax.loop import Trainer
-
-    spec = driving_spec
     cfg = TrainConfig(algo="gail", normalise_obs=True, total_steps=100)
     floored = cfg.replace(obs_std_floor=5.0)
-    assert np.all(np.asarray(Trainer(spec, floored, toy_demos).obs_std) >= 5.0)
-    assert np.all(np.asarray(Trainer(spec, cfg, toy_demos).obs_std) < 5.0)
+    assert np.all(np.asarray(Trainer(driving_spec, floored, toy_demos).obs_std) >= 5.0)
+    assert np.all(np.asarray(Trainer(driving_spec, cfg, toy_demos).obs_std) < 5.0)
+    with pytest.raises(ValueError, match="obs_std_floor must be >= 0"):
+        Trainer(driving_spec, cfg.replace(obs_std_floor=-1.0), toy_demos)
     # runs written before the setting existed keep their hash (and resume); a floor changes it
     assert "obs_std_floor" in cfg.to_dict() and cfg.hash() != floored.hash()
     legacy = {k: v for k, v in cfg.to_dict().items() if k != "obs_std_floor"}
