@@ -69,16 +69,20 @@ def results_table(results: list[dict]) -> str:
     env = results[0]["env"]
     ranked = sorted(results, key=lambda r: -r["eval_return_mean"])
     rank = {id(r): i + 1 for i, r in enumerate(ranked)}
-    lines = [f"| method | {env} | rank | seeds | env steps |", "| --- | --- | --- | --- | --- |"]
+    last = "last_k" in results[0]
+    head = f"| method | {env} | rank |" + (f" last {results[0]['last_k']} evaluations |" if last else "")
+    lines = [head + " seeds | env steps |", "| --- " * (6 if last else 5) + "|"]
     expert = next((r for r in results if r.get("expert_return_mean") is not None), None)
     if expert is not None:
         lines.append(
             f"| expert | {expert['expert_return_mean']:.2f} ± {expert.get('expert_return_std') or 0.0:.2f} | | | |"
+            + (" |" if last else "")
         )
     for r in results:
         name = r.get("label", r["algo"])
+        recent = f" {r['last_k_mean']:.2f} ± {r['last_k_std']:.2f} |" if last else ""
         lines.append(
-            f"| {name} | {r['eval_return_mean']:.2f} ± {r['eval_return_std']:.2f} | {rank[id(r)]} | "
+            f"| {name} | {r['eval_return_mean']:.2f} ± {r['eval_return_std']:.2f} | {rank[id(r)]} |{recent} "
             f"{len(r['seeds'])} | {r['total_env_steps']} |"
         )
     return "\n".join(lines)
@@ -86,6 +90,22 @@ def results_table(results: list[dict]) -> str:
 
 def _setting(r: dict) -> tuple:
     return (r["env"], r["algo"], r.get("config_hash"), r["total_env_steps"])
+
+
+def _row_evaluations(row: dict, results: list[dict]) -> tuple[str, list[int], np.ndarray]:
+    """A pooled row's evaluations: (x key, the evaluation points all its runs share, returns
+    [points, seeds of the row]). Env steps are the x axis, gradient steps for BC (no env steps)."""
+    members = [r for r in results if _setting(r) == _setting(row)]
+    x_key = "gradient_steps" if row["algo"] == "bc" else "env_steps"
+    per_run = []
+    for r in members:
+        with open(os.path.join(r["run_dir"], METRICS_FILE)) as f:
+            lines = [json.loads(line) for line in f if line.strip()]
+        per_run.append({int(m[x_key]): m["eval_returns_per_seed"] for m in lines})
+    shared = sorted(set.intersection(*(set(p) for p in per_run)))
+    returns = np.array([sum((p[x] for p in per_run), []) for x in shared], dtype=np.float64).reshape(
+        len(shared), -1)
+    return x_key, shared, returns
 
 
 def learning_curves(results: list[dict]) -> dict[str, list[dict]]:
@@ -97,16 +117,7 @@ def learning_curves(results: list[dict]) -> dict[str, list[dict]]:
     "std": [n], "seeds", "expert_return_mean"}]}, rows in the paper's order."""
     curves: dict[str, list[dict]] = {}
     for row in sorted(pool_results(results), key=paper_rank):
-        members = [r for r in results if _setting(r) == _setting(row)]
-        x_key = "gradient_steps" if row["algo"] == "bc" else "env_steps"
-        per_run = []
-        for r in members:
-            with open(os.path.join(r["run_dir"], METRICS_FILE)) as f:
-                lines = [json.loads(line) for line in f if line.strip()]
-            per_run.append({int(m[x_key]): m["eval_returns_per_seed"] for m in lines})
-        shared = sorted(set.intersection(*(set(p) for p in per_run)))
-        returns = np.array([sum((p[x] for p in per_run), []) for x in shared], dtype=np.float64).reshape(
-            len(shared), -1)  # [points, seeds of the row]
+        x_key, shared, returns = _row_evaluations(row, results)
         curves.setdefault(row["env"], []).append({
             "label": row.get("label", row["algo"]), "algo": row["algo"], "x_key": x_key,
             "x": shared, "mean": returns.mean(axis=1).tolist() if shared else [],
@@ -114,6 +125,22 @@ def learning_curves(results: list[dict]) -> dict[str, list[dict]]:
             "expert_return_mean": row.get("expert_return_mean"),
         })
     return curves
+
+
+def add_last_evaluations(rows: list[dict], results: list[dict], k: int) -> list[dict]:
+    """Each pooled row with "last_k_mean" / "last_k_std": every seed's return averaged over the
+    last k evaluations its runs share, then mean and std over the row's seeds. Less swayed by one
+    evaluation's luck than the final return. ValueError when a row's runs share fewer than k."""
+    if k < 1:
+        raise ValueError(f"--last needs a positive number of evaluations, got {k}")
+    for row in rows:
+        _, shared, returns = _row_evaluations(row, results)
+        if len(shared) < k:
+            raise ValueError(f"--last {k}: the runs of {row.get('label', row['algo'])} on {row['env']} share "
+                             f"{len(shared)} evaluations; give at most {len(shared)}")
+        per_seed = returns[-k:].mean(axis=0)
+        row["last_k"], row["last_k_mean"], row["last_k_std"] = k, float(per_seed.mean()), float(per_seed.std())
+    return rows
 
 
 def plot_curves(curves: dict[str, list[dict]], path: str) -> list[str]:

@@ -317,6 +317,39 @@ def test_learning_curves_pool_seeds_at_shared_evaluations(tmp_path, capsys):
     assert table_cli.main([first, "--curves"]) == 2 and "--curves needs a file name" in capsys.readouterr().err
 
 
+def test_table_last_k_averages_each_seeds_last_evaluations(tmp_path, capsys):
+    """--last K: each seed's mean over the last K evaluations its row's runs share, then mean ± std
+    over seeds; bad K is refused with the reason."""
+    def write(name, seeds, points, config_hash="h1"):  # points: {env steps: returns per seed}
+        d = tmp_path / name
+        d.mkdir()
+        final = points[max(points)]
+        (d / "results.json").write_text(json.dumps({
+            "env": "hopper", "algo": "gail", "seeds": seeds, "eval_returns_per_seed": final,
+            "eval_return_mean": float(np.mean(final)), "eval_return_std": float(np.std(final)),
+            "total_env_steps": 300, "config_hash": config_hash, "wall_clock_s": 1.0,
+            "expert_return_mean": 3000.0, "expert_return_std": 10.0}))
+        (d / "metrics.jsonl").write_text("".join(
+            json.dumps({"env_steps": x, "eval_returns_per_seed": r}) + "\n" for x, r in points.items()))
+        return str(d)
+
+    first = write("a", [0, 1], {100: [0.0, 0.0], 200: [2.0, 4.0], 300: [6.0, 8.0]})
+    later = write("b", [2], {100: [1.0], 200: [10.0], 300: [20.0]})
+    assert table_cli.main([first, later, "--last", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "| method | hopper | rank | last 2 evaluations | seeds | env steps |" in out
+    per_seed = [4.0, 6.0, 15.0]  # (2+6)/2, (4+8)/2, (10+20)/2
+    row = next(line for line in out.splitlines() if line.startswith("| gail |"))
+    assert f"| {np.mean(per_seed):.2f} ± {np.std(per_seed):.2f} | 3 | 300 |" in row
+    assert row.startswith(f"| gail | {np.mean([6, 8, 20]):.2f} ± {np.std([6, 8, 20]):.2f} | 1 |")  # final unchanged
+    assert out.splitlines()[2].count("|") == 7  # the expert row has the extra cell too
+    assert table_cli.main([first, later, "--last", "4"]) == 2
+    assert "share 3 evaluations; give at most 3" in capsys.readouterr().err
+    for bad in ("0", "two"):
+        assert table_cli.main([first, "--last", bad]) == 2
+        assert "--last needs" in capsys.readouterr().err
+
+
 SPEC_TOTAL_STEPS = {"hopper": 1_000_000, "ant": 3_000_000, "halfcheetah": 3_000_000, "walker2d": 5_000_000,
                     "fetch_reach": 25_000, "fetch_push": 25_000}
 SPEC_FAMILY = {  # SPEC section 4: lr, alpha, reward scale, critic steps per actor step
