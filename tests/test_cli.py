@@ -280,22 +280,28 @@ def test_table_pools_seeds_of_one_setting(tmp_path, capsys):
     assert "seed(s) [1]" in capsys.readouterr().err
 
 
+def _finished_hopper_run(d, algo, seeds, points, config_hash="h1") -> str:
+    """A finished hopper run directory by hand: results.json (the last point's returns) and
+    metrics.jsonl, one line per point of `points` ({x: returns per seed}); x is env steps, gradient
+    steps for BC (which runs no env steps)."""
+    d.mkdir()
+    final = points[max(points)]
+    (d / "results.json").write_text(json.dumps({
+        "env": "hopper", "algo": algo, "seeds": seeds, "eval_returns_per_seed": final,
+        "eval_return_mean": float(np.mean(final)), "eval_return_std": float(np.std(final)),
+        "total_env_steps": 0 if algo == "bc" else 300, "config_hash": config_hash, "wall_clock_s": 1.0,
+        "expert_return_mean": 3000.0, "expert_return_std": 10.0}))
+    key = "gradient_steps" if algo == "bc" else "env_steps"
+    (d / "metrics.jsonl").write_text("".join(
+        json.dumps({key: x, "eval_returns_per_seed": r}) + "\n" for x, r in points.items()))
+    return str(d)
+
+
 def test_learning_curves_pool_seeds_at_shared_evaluations(tmp_path, capsys):
     """A row's curve holds all its seeds at the evaluations its runs share; BC is drawn against its
     gradient steps; --curves writes the plot."""
-    def write(name, algo, seeds, points, config_hash="h1"):  # points: {x: returns per seed}
-        d = tmp_path / name
-        d.mkdir()
-        final = points[max(points)]
-        (d / "results.json").write_text(json.dumps({
-            "env": "hopper", "algo": algo, "seeds": seeds, "eval_returns_per_seed": final,
-            "eval_return_mean": float(np.mean(final)), "eval_return_std": float(np.std(final)),
-            "total_env_steps": 0 if algo == "bc" else 300, "config_hash": config_hash, "wall_clock_s": 1.0,
-            "expert_return_mean": 3000.0, "expert_return_std": 10.0}))
-        key = "gradient_steps" if algo == "bc" else "env_steps"
-        (d / "metrics.jsonl").write_text("".join(
-            json.dumps({key: x, "eval_returns_per_seed": r}) + "\n" for x, r in points.items()))
-        return str(d)
+    def write(name, algo, seeds, points):
+        return _finished_hopper_run(tmp_path / name, algo, seeds, points)
 
     first = write("a", "gail", [0, 1], {100: [1.0, 3.0], 200: [2.0, 4.0], 300: [5.0, 7.0]})
     later = write("b", "gail", [2], {100: [5.0], 300: [9.0]})  # evaluated less often
@@ -320,18 +326,8 @@ def test_learning_curves_pool_seeds_at_shared_evaluations(tmp_path, capsys):
 def test_table_last_k_averages_each_seeds_last_evaluations(tmp_path, capsys):
     """--last K: each seed's mean over the last K evaluations its row's runs share, then mean ± std
     over seeds; bad K is refused with the reason."""
-    def write(name, seeds, points, config_hash="h1"):  # points: {env steps: returns per seed}
-        d = tmp_path / name
-        d.mkdir()
-        final = points[max(points)]
-        (d / "results.json").write_text(json.dumps({
-            "env": "hopper", "algo": "gail", "seeds": seeds, "eval_returns_per_seed": final,
-            "eval_return_mean": float(np.mean(final)), "eval_return_std": float(np.std(final)),
-            "total_env_steps": 300, "config_hash": config_hash, "wall_clock_s": 1.0,
-            "expert_return_mean": 3000.0, "expert_return_std": 10.0}))
-        (d / "metrics.jsonl").write_text("".join(
-            json.dumps({"env_steps": x, "eval_returns_per_seed": r}) + "\n" for x, r in points.items()))
-        return str(d)
+    def write(name, seeds, points):
+        return _finished_hopper_run(tmp_path / name, "gail", seeds, points)
 
     first = write("a", [0, 1], {100: [0.0, 0.0], 200: [2.0, 4.0], 300: [6.0, 8.0]})
     later = write("b", [2], {100: [1.0], 200: [10.0], 300: [20.0]})
