@@ -37,12 +37,25 @@ BN_MODES = ("batch", "running", "none")  # "none": a discriminator without batch
 
 
 def reward_from_logit(
-    logit: jax.Array, transform: str, reward_scale: float = 1.0, clip: float = LOGIT_CLIP
+    logit: jax.Array,
+    transform: str | tuple[str, ...],
+    reward_scale: float = 1.0,
+    clip: float = LOGIT_CLIP,
+    index: jax.Array | None = None,
 ) -> jax.Array:
-    """The AIL reward of a (raw) logit: the logit is clipped to [-clip, clip] first."""
-    if transform not in REWARD_TRANSFORMS:
-        raise ValueError(f"unknown reward transform '{transform}'; choose one of {sorted(REWARD_TRANSFORMS)}")
-    return reward_scale * REWARD_TRANSFORMS[transform](jnp.clip(logit, -clip, clip))
+    """The AIL reward of a (raw) logit: the logit is clipped to [-clip, clip] first.
+
+    transform: a name, or a tuple of names with `index` (an int32 scalar, data: per vmapped member)
+    choosing one, so algorithms that differ only in their reward share one program.
+    """
+    names = (transform,) if isinstance(transform, str) else tuple(transform)
+    unknown = [t for t in names if t not in REWARD_TRANSFORMS]
+    if unknown:
+        raise ValueError(f"unknown reward transform {unknown[0]!r}; choose one of {sorted(REWARD_TRANSFORMS)}")
+    clipped = jnp.clip(logit, -clip, clip)
+    if len(names) == 1:
+        return reward_scale * REWARD_TRANSFORMS[names[0]](clipped)
+    return reward_scale * jax.lax.switch(index, [REWARD_TRANSFORMS[t] for t in names], clipped)
 
 
 @struct.dataclass
@@ -95,8 +108,8 @@ class Discriminator:
             return logit, updates["batch_stats"]
         return self.net.apply(variables, x, train=train), batch_stats
 
-    def reward_fn(self, state: DiscState, transform: str, reward_scale: float):
-        """r(obs_n [B, o], action [B, a]) -> [B], differentiable in the action.
+    def reward_fn(self, state: DiscState, transform: str | tuple[str, ...], reward_scale: float, index=None):
+        """r(obs_n [B, o], action [B, a]) -> [B], differentiable in the action (`reward_from_logit`).
 
         In 'batch' mode batch norm uses the statistics of the batch it is given (as the reference
         does, also inside the actor and critic losses); in 'running' mode the running ones.
@@ -107,7 +120,7 @@ class Discriminator:
         def reward(obs: jax.Array, action: jax.Array) -> jax.Array:
             x = jnp.concatenate([obs, action], axis=-1)
             logit, _ = self.logits(state.params, state.batch_stats, x, train=train)
-            return reward_from_logit(logit, transform, reward_scale, self.logit_clip)
+            return reward_from_logit(logit, transform, reward_scale, self.logit_clip, index)
 
         return reward
 

@@ -8,7 +8,7 @@ import json
 from dataclasses import dataclass
 
 # setting -> the default it was added with (see TrainConfig.hash)
-_ADDED_LATER = {"logit_clip": 10.0, "obs_std_floor": 0.0}
+_ADDED_LATER = {"logit_clip": 10.0, "obs_std_floor": 0.0, "critic_unroll": 1, "loop_unroll": 1}
 
 
 @dataclass(frozen=True)
@@ -35,6 +35,10 @@ class TrainConfig:
     gamma: float = 0.99
     polyak: float = 0.995
     critic_steps: int = 1
+    # lax.scan unroll factors of the critic steps and of the `loops` {disc, agent} steps: speed
+    # only (fewer loop iterations on the accelerator, a longer compile); the numbers stay the same
+    critic_unroll: int = 1
+    loop_unroll: int = 1
     # discriminator and reward
     disc_hidden: tuple[int, ...] = (128, 128)
     disc_activation: str = "tanh"

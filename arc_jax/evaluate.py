@@ -20,25 +20,36 @@ def rollout(
 
     policy: obs [E, o] -> action [E, a] (deterministic, e.g. tanh of the actor's mean).
     Returns returns [E] (true reward summed until termination or the time limit), and the first
-    episode's actions [T, a], observations [T, o], and alive mask [T].
+    episode's actions [T, a], observations [T, o], and alive mask [T] (zeros after its end).
+
+    The rollout is a `lax.while_loop` that stops once every episode has ended: the steps it skips
+    would add nothing to any return, so the returns are exactly those of the full-length rollout.
+    Vmapped (over seeds), it runs until the last episode of every seed has ended.
     """
     states = jax.vmap(env.reset)(jax.random.split(key, episodes))
+    action_shape = jax.eval_shape(policy, states.obs)
+    trace = (
+        jnp.zeros((episode_length,) + action_shape.shape[1:], action_shape.dtype),
+        jnp.zeros((episode_length,) + states.obs.shape[1:], states.obs.dtype),
+        jnp.zeros((episode_length,), jnp.float32),
+    )
 
-    def step(carry, _):
-        states, alive, total = carry
+    def running(carry):
+        t, _, alive, _, _ = carry
+        return (t < episode_length) & jnp.any(alive > 0)
+
+    def step(carry):
+        t, states, alive, total, (actions, observations, alive_trace) = carry
         obs = states.obs
         action = policy(obs)
+        trace = (actions.at[t].set(action[0]), observations.at[t].set(obs[0]), alive_trace.at[t].set(alive[0]))
         states = jax.vmap(env.step)(states, action)
         total = total + alive * states.reward
-        trace = (action[0], obs[0], alive[0])
         alive = alive * (1.0 - states.done)
-        return (states, alive, total), trace
+        return t + 1, states, alive, total, trace
 
-    alive0 = jnp.ones((episodes,))
-    (_, alive, total), (actions, observations, alive_trace) = jax.lax.scan(
-        step, (states, alive0, jnp.zeros((episodes,))), None, length=episode_length
-    )
-    del alive
+    carry = (jnp.zeros((), jnp.int32), states, jnp.ones((episodes,)), jnp.zeros((episodes,)), trace)
+    _, _, _, total, (actions, observations, alive_trace) = jax.lax.while_loop(running, step, carry)
     return {
         "returns": total,
         "actions": actions,

@@ -2,13 +2,19 @@
 
 One immutable `AgentState`; `Agent.update(state, batch, reward_fn, key)` is one agent step:
 `critic_steps` critic steps on the batch, one actor step, an optional temperature step, then
-Polyak averaging of the target critics. The three variants differ only in `AgentConfig`:
+Polyak averaging of the target critics. `Agent.bc_update` is behaviour cloning's step on the same
+actor. The three variants differ only in `AgentConfig.critic`, and `Agent.rewards` is the one
+place where that decides how the reward enters:
 
 | variant    | critic | reward in the critic target      | reward in the actor loss          |
 | ---------- | ------ | -------------------------------- | --------------------------------- |
-| SAC        | "q"    | batch.reward, a constant         | none                              |
+| SAC        | "q"    | r(s, a) of the batch, a constant | none                              |
 | SARC       | "c"    | reward_fn(s', a~'), no gradient  | reward_fn(s, a~), differentiated  |
 | Naive-Diff | "none" | (no critic)                      | reward_fn(s, a~), differentiated  |
+
+The critic targets of one agent step depend on the actor and the target critics only, which stay
+fixed over its `critic_steps` steps: all of them are computed at once, one batched pass over the
+step's fresh a~' samples, before the critic steps (the same numbers as computing each in turn).
 """
 
 from __future__ import annotations
@@ -44,6 +50,7 @@ class AgentConfig:
     gamma: float = 0.99
     polyak: float = 0.995
     critic_steps: int = 1  # critic steps per actor step (SARC: 10 in the paper)
+    critic_unroll: int = 1  # lax.scan unroll of the critic steps (speed only)
 
     def __post_init__(self):
         if self.critic not in CRITIC_KINDS:
@@ -122,12 +129,13 @@ class Agent:
     ) -> tuple[AgentState, dict]:
         """critic_steps critic steps, one actor step, alpha step, Polyak.
 
-        batch: normalised obs/next_obs [B, o], action [B, a], reward [B] (used by SAC only), done [B].
-        reward_fn: (normalised obs [B, o], action [B, a]) -> [B]; required for SARC and Naive-Diff.
+        batch: normalised obs/next_obs [B, o], action [B, a], reward [B] (the stored, scaled reward;
+        read only when reward_fn is None), done [B].
+        reward_fn: (normalised obs [B, o], action [B, a]) -> [B], or None for the stored reward;
+        required for SARC and Naive-Diff.
         """
         cfg = self.config
-        if cfg.differentiates_reward and reward_fn is None:
-            raise ValueError(f"critic '{cfg.critic}' needs a differentiable reward_fn")
+        batch, reward_fn = self.rewards(batch, reward_fn)
         alpha = jnp.exp(state.log_alpha)
         k_critic, k_actor = jax.random.split(key)
         metrics = {}
@@ -136,13 +144,12 @@ class Agent:
             state, critic_metrics = self._critic_steps(state, batch, reward_fn, alpha, k_critic)
             metrics.update(critic_metrics)
 
-        actor_reward_fn = reward_fn if cfg.differentiates_reward else None
         critic_fn = None if cfg.critic == "none" else self.critic_fn
 
         def loss(actor_params):
             return losses.actor_loss(
                 actor_params, self.policy_fn, batch.obs, k_actor, alpha,
-                state.critic_params, critic_fn, actor_reward_fn,
+                state.critic_params, critic_fn, reward_fn,
             )
 
         (actor_loss, aux), grads = jax.value_and_grad(loss, has_aux=True)(state.actor_params)
@@ -171,6 +178,36 @@ class Agent:
         )
         return state, metrics
 
+    def rewards(self, batch: Transition, reward_fn) -> tuple[Transition, Callable | None]:
+        """Where the reward enters, decided by the critic kind alone.
+
+        "q": the batch's reward is r(s, a), held constant (reward_fn at the batch's pairs, no
+        gradient; or the stored reward), and the actor's loss has no reward term. "c", "none": the
+        reward is reward_fn itself, differentiated by the actor (and taken at (s', a~') by "c").
+        Returns the batch for the critic and the actor's reward function (None for "q").
+        """
+        if not self.config.differentiates_reward:
+            if reward_fn is not None:
+                batch = batch.replace(reward=jax.lax.stop_gradient(reward_fn(batch.obs, batch.action)))
+            return batch, None
+        if reward_fn is None:
+            raise ValueError(f"critic '{self.config.critic}' needs a differentiable reward_fn")
+        return batch, reward_fn
+
+    def bc_update(self, state: AgentState, obs: jax.Array, target_action: jax.Array) -> tuple[AgentState, dict]:
+        """Behaviour cloning's step: Adam on mean (tanh(mean(obs)) - target_action)^2 over the actor.
+
+        obs: normalised [B, o]; target_action: the expert's [B, a]; the actor's Adam at `actor_lr`.
+        """
+
+        def loss(params):
+            return jnp.mean(jnp.square(self.act_deterministic(params, obs) - target_action))
+
+        value, grads = jax.value_and_grad(loss)(state.actor_params)
+        updates, opt_state = self.actor_opt.update(grads, state.actor_opt_state, state.actor_params)
+        params = optax.apply_updates(state.actor_params, updates)
+        return state.replace(actor_params=params, actor_opt_state=opt_state, steps=state.steps + 1), {"bc_loss": value}
+
     def critic_target(self, state: AgentState, batch: Transition, reward_fn, alpha, key) -> jax.Array:
         """y [B] for the configured critic, with a fresh a~' ~ pi(.|s')."""
         cfg = self.config
@@ -186,18 +223,20 @@ class Agent:
         )
 
     def _critic_steps(self, state: AgentState, batch: Transition, reward_fn, alpha, key):
-        def one_step(carry, k):
+        keys = jax.random.split(key, self.config.critic_steps)
+        # [critic_steps, B]: each step's y with its own a~' ~ pi(.|s'), in one batched pass.
+        targets = jax.vmap(lambda k: self.critic_target(state, batch, reward_fn, alpha, k))(keys)
+
+        def one_step(carry, target):
             params, opt_state = carry
-            target = self.critic_target(state.replace(critic_params=params), batch, reward_fn, alpha, k)
             loss, grads = jax.value_and_grad(losses.critic_regression_loss)(
                 params, self.critic_fn, batch.obs, batch.action, target
             )
             updates, opt_state = self.critic_opt.update(grads, opt_state, params)
             return (optax.apply_updates(params, updates), opt_state), (loss, jnp.mean(target))
 
-        keys = jax.random.split(key, self.config.critic_steps)
         (params, opt_state), (loss, target_mean) = jax.lax.scan(
-            one_step, (state.critic_params, state.critic_opt_state), keys
+            one_step, (state.critic_params, state.critic_opt_state), targets, unroll=self.config.critic_unroll
         )
         state = state.replace(critic_params=params, critic_opt_state=opt_state)
         return state, {"critic_loss": loss[-1], "critic_target": target_mean[-1]}

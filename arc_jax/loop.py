@@ -1,29 +1,31 @@
 """The fused training loop: act -> insert -> discriminator and agent steps, jitted, scanned, vmapped.
 
-One *iteration* is `train_every` env steps (over `num_envs` vectorised envs) followed by `loops`
-times {1 discriminator step, 1 agent step}. A *chunk* is a `lax.scan` over iterations, compiled
-once per chunk length, vmapped over seeds, with the state donated. The host only sees the state
-between chunks (for evaluation, logging and checkpoints).
+The schedule (`arc_jax.schedule`) cuts a run into chunks of one fixed length, the evaluation
+interval. A chunk is one compiled program: a `lax.scan` over its iterations, vmapped over seeds
+(or over algorithm x seed members that share a learner), with the state donated. The host only
+sees the state between chunks, for evaluation, logging and checkpoints.
 
     trainer = Trainer(spec, cfg, demos)
-    state = trainer.init(seeds=[0, 1, 2])          # a TrainState with a leading [seeds] axis
-    for event in trainer.run(state): ...            # or drive chunks yourself:
-    state, metrics = trainer.chunk(state, iterations=10, train=True)
+    state = trainer.init(seeds=[0, 1, 2])           # a TrainState with a leading [members] axis
+    for first, stop in trainer.schedule.chunks(0):
+        state, metrics = trainer.chunk(state, first, stop)
+        returns = trainer.evaluate(state, key)["returns"]
 
-The schedule is static: warm-up iterations (buffer below `min_steps`) run the acting half only,
-the first training call runs `disc_pretrain_steps` extra discriminator steps, then training
-iterations follow. No `lax.cond` on run-time counters, so vmapped seeds never pay for both sides.
+Which part of an iteration runs (warm-up acting only, the discriminator's pre-training at the first
+training iteration, acting and learning, or nothing past `stop`) is chosen by `lax.cond` on the
+iteration index. The index is the same for every member and is not vmapped, so each cond stays a
+branch (members never pay for both sides) and every chunk, whatever its part of the schedule, is
+the same program: a run compiles one training program, one evaluation and one initialisation.
 """
 
 from __future__ import annotations
 
-import functools
+import time
 from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optax
 from flax import struct
 
 from arc_jax import buffer as replay
@@ -34,6 +36,7 @@ from arc_jax.demos import Demos, normaliser
 from arc_jax.evaluate import rollout
 from arc_jax.learner import AgentConfig, AgentState, make_agent
 from arc_jax.networks import make_discriminator
+from arc_jax.schedule import Schedule
 from arc_jax.types import Transition
 
 
@@ -54,6 +57,7 @@ class TrainState:
     rng: jax.Array
     env_steps: jax.Array  # int32, over all envs
     iterations: jax.Array  # int32: completed iterations (or BC gradient steps)
+    reward_id: jax.Array  # int32: this member's entry of Trainer.transforms
 
 
 def _tree_where(cond: jax.Array, a, b):
@@ -66,60 +70,72 @@ def _tree_where(cond: jax.Array, a, b):
     return jax.tree_util.tree_map(pick, a, b)
 
 
-class Trainer:
-    """Everything static about one run (env, algorithm, settings, demos) and its compiled pieces."""
+def _zeros_like_shapes(tree):
+    return jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), tree)
 
-    def __init__(self, spec, cfg: TrainConfig, demos: Demos | None = None):
+
+def agent_config(cfg: TrainConfig, obs_size: int, action_size: int, critic: str) -> AgentConfig:
+    """The learner's settings, all read from the run's TrainConfig."""
+    return AgentConfig(
+        obs_size=obs_size,
+        action_size=action_size,
+        critic=critic,
+        hidden=tuple(cfg.hidden),
+        activation=cfg.activation,
+        actor_lr=cfg.actor_lr,
+        critic_lr=cfg.critic_lr,
+        alpha=cfg.alpha,
+        learn_alpha=cfg.learn_alpha,
+        target_entropy=cfg.target_entropy,
+        gamma=cfg.gamma,
+        polyak=cfg.polyak,
+        critic_steps=cfg.critic_steps,
+        critic_unroll=min(cfg.critic_unroll, cfg.critic_steps),
+    )
+
+
+def discriminator(cfg: TrainConfig, kind: str) -> Discriminator:
+    """The discriminator of `kind` ('mlp' | 'resnet') with the run's settings."""
+    net = make_discriminator(kind, cfg.disc_hidden, cfg.disc_activation, batch_norm=cfg.disc_bn != "none")
+    return Discriminator(
+        net, lr=cfg.disc_lr, beta1=cfg.disc_beta1, gp_weight=cfg.gp_weight, bn_mode=cfg.disc_bn,
+        logit_clip=cfg.logit_clip,
+    )
+
+
+class Trainer:
+    """Everything static about one run (env, algorithm, settings, demos) and its compiled programs.
+
+    transforms: the reward transforms of the members, for algorithms that differ only in their
+    reward and run vmapped together (e.g. ('gail', 'f_max_rkl')); `init` takes one per seed.
+    """
+
+    def __init__(self, spec, cfg: TrainConfig, demos: Demos | None = None, transforms: Sequence[str] | None = None):
         self.spec = spec
         self.cfg = cfg
         self.algo = get_algorithm(cfg.algo)
         self.env = spec.env
         self.episode_length = int(cfg.episode_length or spec.episode_length)
         self.trace_count = 0  # incremented each time a chunk is traced (tests use it)
+        self.compile_s = 0.0  # seconds spent compiling this trainer's programs
         self._validate(demos)
+        self.schedule = Schedule.of(cfg, bc=self.algo.learner == "bc")
+        self.transform = cfg.reward_transform or self.algo.transform
+        self.transforms = tuple(transforms) if transforms else (self.transform,)
 
         obs_dim, act_dim = spec.obs_size, spec.action_size
+        mean, std, self.expert_obs, self.expert_actions = None, None, None, None
         if demos is not None and self.algo.imitation:
             expert = demos.transitions(cfg.expert_episodes)
-            mean, std = normaliser(expert["obs"], cfg.obs_std_floor) if cfg.normalise_obs else (None, None)
+            if cfg.normalise_obs:
+                mean, std = normaliser(expert["obs"], cfg.obs_std_floor)
             self.expert_obs = jnp.asarray(expert["obs"])
             self.expert_actions = jnp.asarray(expert["actions"])
-        else:
-            mean, std, self.expert_obs, self.expert_actions = None, None, None, None
         if mean is None:
             mean, std = np.zeros(obs_dim, np.float32), np.ones(obs_dim, np.float32)
         self.obs_mean, self.obs_std = jnp.asarray(mean), jnp.asarray(std)
-
-        self.agent = make_agent(
-            AgentConfig(
-                obs_size=obs_dim,
-                action_size=act_dim,
-                critic=self.algo.critic,
-                hidden=tuple(cfg.hidden),
-                activation=cfg.activation,
-                actor_lr=cfg.actor_lr,
-                critic_lr=cfg.critic_lr,
-                alpha=cfg.alpha,
-                learn_alpha=cfg.learn_alpha,
-                target_entropy=cfg.target_entropy,
-                gamma=cfg.gamma,
-                polyak=cfg.polyak,
-                critic_steps=cfg.critic_steps,
-            )
-        )
-        self.disc = None
-        if self.algo.discriminator is not None:
-            self.disc = Discriminator(
-                make_discriminator(
-                    self.algo.discriminator, cfg.disc_hidden, cfg.disc_activation, batch_norm=cfg.disc_bn != "none"
-                ),
-                lr=cfg.disc_lr,
-                beta1=cfg.disc_beta1,
-                gp_weight=cfg.gp_weight,
-                bn_mode=cfg.disc_bn,
-                logit_clip=cfg.logit_clip,
-            )
-        self.transform = cfg.reward_transform or self.algo.transform
+        self.agent = make_agent(agent_config(cfg, obs_dim, act_dim, self.algo.critic))
+        self.disc = None if self.algo.discriminator is None else discriminator(cfg, self.algo.discriminator)
         self._compiled: dict = {}
 
     # -- validation -------------------------------------------------------------------------
@@ -143,28 +159,20 @@ class Trainer:
         if cfg.train_every > cfg.replay_size:
             raise ConfigError(f"train_every ({cfg.train_every}) exceeds replay_size ({cfg.replay_size})")
 
-    # -- schedule (host side, static) -----------------------------------------------------
+    # -- the schedule, as the host loop reads it ---------------------------------------------
     @property
     def steps_per_iteration(self) -> int:
-        """Env steps per iteration (BC: one gradient step per iteration)."""
-        return 1 if self.algo.learner == "bc" else self.cfg.train_every
-
-    @property
-    def warmup_iterations(self) -> int:
-        """Iterations before the buffer holds `min_steps` (acting only)."""
-        if self.algo.learner == "bc":
-            return 0
-        return -(-self.cfg.min_steps // self.cfg.train_every)
+        return self.schedule.steps_per_iteration
 
     @property
     def total_iterations(self) -> int:
-        return max(1, self.cfg.total_steps // self.steps_per_iteration)
+        return self.schedule.total_iterations
 
     # -- state ------------------------------------------------------------------------------
     def normalise(self, state: TrainState, obs: jax.Array) -> jax.Array:
         return (obs - state.obs_mean) / state.obs_std
 
-    def _init_one(self, key: jax.Array) -> TrainState:
+    def _init_one(self, key: jax.Array, reward_id: jax.Array) -> TrainState:
         k_agent, k_disc, k_env, k_rng = jax.random.split(key, 4)
         obs_dim, act_dim = self.spec.obs_size, self.spec.action_size
         example = Transition(
@@ -185,21 +193,28 @@ class Trainer:
             rng=k_rng,
             env_steps=jnp.zeros((), jnp.int32),
             iterations=jnp.zeros((), jnp.int32),
+            reward_id=reward_id,
         )
 
-    def init(self, seeds: Sequence[int]) -> TrainState:
-        """A TrainState per seed, stacked on a leading [len(seeds)] axis."""
+    def init(self, seeds: Sequence[int], transforms: Sequence[str] | None = None) -> TrainState:
+        """A TrainState per member, stacked on a leading [len(seeds)] axis.
+
+        transforms: each member's reward transform (one of `self.transforms`); default the first.
+        """
+        names = list(transforms) if transforms is not None else [self.transforms[0]] * len(seeds)
+        if len(names) != len(seeds) or any(t not in self.transforms for t in names):
+            raise ConfigError(f"transforms {names} must give one of {self.transforms} per seed ({len(seeds)})")
         keys = jnp.stack([jax.random.PRNGKey(int(s)) for s in seeds])
-        if "init" not in self._compiled:
-            self._compiled["init"] = jax.jit(jax.vmap(self._init_one))
-        return self._compiled["init"](keys)
+        ids = jnp.asarray([self.transforms.index(t) for t in names], jnp.int32)
+        return self._program("init", jax.jit(jax.vmap(self._init_one)), keys, ids)
 
     # -- acting -----------------------------------------------------------------------------
-    def _act(self, state: TrainState, random_actions: bool):
+    def _act(self, state: TrainState, random_actions: jax.Array):
         """`train_every / num_envs` vectorised env steps; transitions go into the buffer at once.
 
-        One fresh reset state per env is drawn per iteration (not per step: an MJX reset costs about
-        a step) and used by any env whose episode ends during the iteration.
+        random_actions: a bool scalar, uniform actions instead of the policy's (warm-up). One fresh
+        reset state per env is drawn per iteration (not per step: an MJX reset costs about a step)
+        and used by any env whose episode ends during the iteration.
         """
         n_steps = self.cfg.train_every // self.cfg.num_envs
         act_dim = self.spec.action_size
@@ -209,10 +224,9 @@ class Trainer:
         def env_step(carry, key):
             env_state, episode_step, episode_return = carry
             obs = env_state.obs
-            if random_actions:
-                action = jax.random.uniform(key, (self.cfg.num_envs, act_dim), minval=-1.0, maxval=1.0)
-            else:
-                action = self.agent.act(state.agent.actor_params, self.normalise(state, obs), key)
+            uniform = jax.random.uniform(key, (self.cfg.num_envs, act_dim), minval=-1.0, maxval=1.0)
+            policy = self.agent.act(state.agent.actor_params, self.normalise(state, obs), key)
+            action = jnp.where(random_actions, uniform, policy)
             next_state = jax.vmap(self.env.step)(env_state, action)
             episode_step = episode_step + 1
             episode_return = episode_return + next_state.reward
@@ -258,28 +272,33 @@ class Trainer:
         return state.replace(disc=disc), metrics
 
     def reward_fn(self, state: TrainState):
-        """The reward the agent learns from, as r(normalised obs, action) -> [B], or None."""
-        source = self.algo.reward_source
-        if source == "disc":
-            return self.disc.reward_fn(state.disc, self.transform, self.cfg.reward_scale)
-        if source == "env_fn":
+        """The reward the agent learns from, r(normalised obs [B, o], action [B, a]) -> [B], scaled by
+        `reward_scale`; None for the stored env reward (`learner_batch` scales that one)."""
+        scale = self.cfg.reward_scale
+        if self.algo.reward_source == "disc":
+            return self.disc.reward_fn(state.disc, self.transforms, scale, state.reward_id)
+        if self.algo.reward_source == "env_fn":
             true_reward = self.spec.reward_fn
-            return lambda obs, action: self.cfg.reward_scale * true_reward(obs * state.obs_std + state.obs_mean, action)
+            return lambda obs, action: scale * true_reward(obs * state.obs_std + state.obs_mean, action)
         return None
+
+    def learner_batch(self, state: TrainState, key: jax.Array):
+        """A replay batch and the reward function for one agent step; the one place the reward is
+        chosen and scaled (the learner decides, from its critic kind, how it enters)."""
+        batch, reward_fn = self._sample(state, key), self.reward_fn(state)
+        if reward_fn is None:
+            batch = batch.replace(reward=self.cfg.reward_scale * batch.reward)
+        return batch, reward_fn
 
     def _agent_step(self, state: TrainState, key: jax.Array):
         k_batch, k_update = jax.random.split(key)
-        batch = self._sample(state, k_batch)
-        reward_fn = self.reward_fn(state)
-        if self.algo.critic == "q":
-            if reward_fn is not None:  # SAC on the discriminator's reward: a constant to the critic
-                batch = batch.replace(reward=jax.lax.stop_gradient(reward_fn(batch.obs, batch.action)))
-            else:
-                batch = batch.replace(reward=self.cfg.reward_scale * batch.reward)
+        batch, reward_fn = self.learner_batch(state, k_batch)
         agent, metrics = self.agent.update(state.agent, batch, reward_fn, k_update)
         return state.replace(agent=agent), metrics
 
-    def _learn(self, state: TrainState, steps: int):
+    def _learn(self, state: TrainState):
+        """`loops` times {1 discriminator step, 1 agent step}; metrics averaged over the loops."""
+
         def one(state, key):
             k_disc, k_agent = jax.random.split(key)
             metrics = {}
@@ -291,70 +310,104 @@ class Trainer:
             return state, metrics
 
         rng, key = jax.random.split(state.rng)
-        state, metrics = jax.lax.scan(one, state.replace(rng=rng), jax.random.split(key, steps))
-        return state, jax.tree_util.tree_map(jnp.mean, metrics)
-
-    def _pretrain_disc(self, state: TrainState):
-        rng, key = jax.random.split(state.rng)
         state, metrics = jax.lax.scan(
-            self._disc_step, state.replace(rng=rng), jax.random.split(key, self.cfg.disc_pretrain_steps)
+            one, state.replace(rng=rng), jax.random.split(key, self.cfg.loops), unroll=self.cfg.loop_unroll
         )
         return state, jax.tree_util.tree_map(jnp.mean, metrics)
 
-    def _bc_step(self, state: TrainState, key: jax.Array):
-        agent = state.agent
+    def _pretrain_disc(self, state: TrainState) -> TrainState:
+        rng, key = jax.random.split(state.rng)
+        state, _ = jax.lax.scan(
+            self._disc_step, state.replace(rng=rng), jax.random.split(key, self.cfg.disc_pretrain_steps)
+        )
+        return state
+
+    def _bc_step(self, state: TrainState):
+        rng, key = jax.random.split(state.rng)
         rows = jax.random.randint(key, (self.cfg.bc_batch_size,), 0, self.expert_obs.shape[0])
-        obs, target = self.normalise(state, self.expert_obs[rows]), self.expert_actions[rows]
+        obs = self.normalise(state, self.expert_obs[rows])
+        agent, metrics = self.agent.bc_update(state.agent, obs, self.expert_actions[rows])
+        return state.replace(agent=agent, rng=rng), metrics
 
-        def loss(params):
-            return jnp.mean(jnp.square(self.agent.act_deterministic(params, obs) - target))
-
-        value, grads = jax.value_and_grad(loss)(agent.actor_params)
-        updates, opt_state = self.agent.actor_opt.update(grads, agent.actor_opt_state, agent.actor_params)
-        params = optax.apply_updates(agent.actor_params, updates)
-        agent = agent.replace(actor_params=params, actor_opt_state=opt_state, steps=agent.steps + 1)
-        return state.replace(agent=agent, iterations=state.iterations + 1), {"bc_loss": value}
-
-    def _iteration(self, state: TrainState, mode: str):
-        if mode == "bc":
-            rng, key = jax.random.split(state.rng)
-            return self._bc_step(state.replace(rng=rng), key)
-        state, metrics = self._act(state, random_actions=(mode == "warmup" and self.cfg.random_warmup))
-        if mode == "train":
-            state, learn_metrics = self._learn(state, self.cfg.loops)
-            metrics.update(learn_metrics)
+    # -- one iteration and one chunk ----------------------------------------------------------
+    def _iteration(self, state: TrainState, it: jax.Array):
+        """Iteration `it` (an unbatched int32) of the schedule; metrics carry a 'learned' flag."""
+        if self.algo.learner == "bc":
+            state, metrics = self._bc_step(state)
+            return state.replace(iterations=state.iterations + 1), {**metrics, "learned": jnp.ones(())}
+        warm = self.schedule.warmup_iterations
+        if self.disc is not None and self.cfg.disc_pretrain_steps > 0:
+            state = jax.lax.cond(it == warm, self._pretrain_disc, lambda s: s, state)
+        state, metrics = self._act(state, (it < warm) & self.cfg.random_warmup)
+        learn_shapes = jax.eval_shape(self._learn, state)[1]
+        state, learn_metrics = jax.lax.cond(
+            it >= warm, self._learn, lambda s: (s, _zeros_like_shapes(learn_shapes)), state
+        )
+        metrics = {**metrics, **learn_metrics, "learned": (it >= warm).astype(jnp.float32)}
         return state.replace(iterations=state.iterations + 1), metrics
 
-    def _chunk_one(self, state: TrainState, iterations: int, mode: str):
+    def _chunk_one(self, state: TrainState, first: jax.Array, stop: jax.Array):
+        """`schedule.chunk_iterations` iterations from `first`; those at or past `stop` do nothing."""
         self.trace_count += 1
-        state, metrics = jax.lax.scan(lambda s, _: self._iteration(s, mode), state, None, length=iterations)
-        summary = {k: jnp.mean(v) for k, v in metrics.items() if k not in ("train_return_sum", "train_episodes")}
-        if "train_episodes" in metrics:
-            summary["train_episodes"] = jnp.sum(metrics["train_episodes"])
-            summary["train_return"] = jnp.sum(metrics["train_return_sum"]) / jnp.maximum(summary["train_episodes"], 1)
+        metric_shapes = jax.eval_shape(self._iteration, state, first)[1]
+
+        def body(state, it):
+            def skip(s):
+                return s, {**_zeros_like_shapes(metric_shapes), "learned": jnp.zeros(())}
+
+            state, metrics = jax.lax.cond(it < stop, self._iteration, lambda s, _: skip(s), state, it)
+            return state, {**metrics, "active": (it < stop).astype(jnp.float32)}
+
+        its = first + jnp.arange(self.schedule.chunk_iterations, dtype=jnp.int32)
+        state, metrics = jax.lax.scan(body, state, its)
+        learned, active = metrics.pop("learned"), metrics.pop("active")
+        episodes = metrics.pop("train_episodes", None)
+        return_sum = metrics.pop("train_return_sum", None)
+        # Means over the iterations that learned (all of them for BC); nothing learned: 0.
+        summary = {k: jnp.sum(v * learned) / jnp.maximum(jnp.sum(learned), 1.0) for k, v in metrics.items()}
+        if episodes is not None:
+            summary["train_episodes"] = jnp.sum(episodes * active)
+            summary["train_return"] = jnp.sum(return_sum * active) / jnp.maximum(summary["train_episodes"], 1)
         leaves = jax.tree_util.tree_leaves((state.agent, state.disc))
         finite = [jnp.all(jnp.isfinite(x)) for x in leaves if jnp.issubdtype(x.dtype, jnp.floating)]
         summary["finite"] = jnp.all(jnp.stack(finite))
         return state, summary
 
     # -- compiled entry points ------------------------------------------------------------------
-    def _compiled_fn(self, name: str, fn):
-        if name not in self._compiled:
-            self._compiled[name] = jax.jit(jax.vmap(fn), donate_argnums=0)
-        return self._compiled[name]
+    def _program(self, name: str, jitted, *args):
+        """Call `jitted`, compiled ahead of time once per argument signature (shapes, dtypes,
+        placement); the compile time is counted in `compile_s`, the programs in `programs`."""
+        leaves, treedef = jax.tree_util.tree_flatten(args)
+        signature = (name, treedef, tuple((jnp.shape(x), jnp.result_type(x), getattr(x, "sharding", None))
+                                          for x in leaves))
+        if signature not in self._compiled:
+            t = time.perf_counter()
+            self._compiled[signature] = jitted.lower(*args).compile()
+            self.compile_s += time.perf_counter() - t
+        return self._compiled[signature](*args)
 
-    def chunk(self, state: TrainState, iterations: int, mode: str = "train"):
-        """Run `iterations` iterations for every seed. mode: 'warmup' | 'train' | 'bc'."""
-        fn = self._compiled_fn(
-            f"chunk-{mode}-{iterations}", functools.partial(self._chunk_one, iterations=iterations, mode=mode)
-        )
-        return fn(state)
+    @property
+    def programs(self) -> int:
+        """How many programs this trainer has compiled."""
+        return len(self._compiled)
 
-    def pretrain_disc(self, state: TrainState):
-        """The first training call's extra discriminator steps (no-op without a discriminator)."""
-        if self.disc is None or self.cfg.disc_pretrain_steps <= 0:
-            return state, {}
-        return self._compiled_fn("pretrain-disc", self._pretrain_disc)(state)
+    def chunk(self, state: TrainState, first: int, stop: int | None = None):
+        """Iterations first .. stop - 1 for every member (stop - first <= chunk_iterations; default a
+        whole chunk, capped at the budget). Returns the state and the chunk's metrics [members]."""
+        stop = self.schedule.chunk_end(first) if stop is None else stop
+        if not 0 < stop - first <= self.schedule.chunk_iterations:
+            raise ValueError(f"a chunk runs 1 to {self.schedule.chunk_iterations} iterations, got {first}..{stop}")
+        fn = jax.jit(jax.vmap(self._chunk_one, in_axes=(0, None, None)), donate_argnums=0)
+        return self._program("chunk", fn, state, jnp.int32(first), jnp.int32(stop))
+
+    def train(self, state: TrainState, start_iteration: int = 0):
+        """Every chunk from `start_iteration` to the end of the budget, without evaluations.
+
+        Returns the final state and the last chunk's metrics."""
+        metrics = {}
+        for first, stop in self.schedule.chunks(start_iteration):
+            state, metrics = self.chunk(state, first, stop)
+        return state, metrics
 
     # -- evaluation ---------------------------------------------------------------------------
     def _evaluate_one(self, state: TrainState, key: jax.Array):
@@ -363,32 +416,5 @@ class Trainer:
 
     def evaluate(self, state: TrainState, key: jax.Array) -> dict[str, np.ndarray]:
         """Deterministic policy, fresh episodes, true return. Returns returns [S, E] and traces [S, T, ...]."""
-        if "evaluate" not in self._compiled:
-            self._compiled["evaluate"] = jax.jit(jax.vmap(self._evaluate_one, in_axes=(0, None)))
-        return jax.device_get(self._compiled["evaluate"](state, key))
-
-    # -- the whole schedule -------------------------------------------------------------------
-    def plan(self, start_iteration: int = 0, eval_every_iterations: int | None = None) -> list[tuple[str, int]]:
-        """The static schedule from `start_iteration` on: a list of (mode, iterations) chunks.
-
-        Chunks end at every evaluation point; a ('pretrain', 0) entry marks the first training call.
-        """
-        total = self.total_iterations
-        every = eval_every_iterations or max(1, self.cfg.eval_every // self.steps_per_iteration)
-        warm = min(self.warmup_iterations, total)
-        plan, it = [], start_iteration
-        while it < total:
-            stop = min(total, (it // every + 1) * every)
-            if self.algo.learner == "bc":
-                plan.append(("bc", stop - it))
-                it = stop
-                continue
-            if it < warm:
-                stop = min(stop, warm)
-                plan.append(("warmup", stop - it))
-            else:
-                if it == warm:
-                    plan.append(("pretrain", 0))
-                plan.append(("train", stop - it))
-            it = stop
-        return plan
+        fn = jax.jit(jax.vmap(self._evaluate_one, in_axes=(0, None)))
+        return jax.device_get(self._program("evaluate", fn, state, key))

@@ -91,13 +91,8 @@ def driving_demos(spec: EnvSpec, folder: str | None = None) -> Demos:
 
 
 def train(trainer: Trainer, state: TrainState) -> tuple[TrainState, dict]:
-    """Run the trainer's whole static plan; returns the final state and the last chunk's metrics."""
-    metrics: dict = {}
-    for mode, n in trainer.plan():
-        if mode == "pretrain":
-            state, _ = trainer.pretrain_disc(state)
-        else:
-            state, metrics = trainer.chunk(state, n, mode)
+    """Run the trainer's whole schedule; returns the final state and the last chunk's metrics."""
+    state, metrics = trainer.train(state)
     return state, jax.device_get(metrics)
 
 

@@ -294,19 +294,15 @@ def train(run: RunSpec) -> dict:
         from tensorboardX import SummaryWriter
 
         writer = SummaryWriter(os.path.join(run.run_dir, "tb"))
-    plan = trainer.plan(start_iteration)
     progress = _progress(run, trainer, start_iteration)
     eval_key = jax.random.PRNGKey(run.eval_seed)
     iteration, evaluations = start_iteration, len(history)
     t_start = time.time()
     last_eval = None
     try:
-        for mode, n in plan:
-            if mode == "pretrain":
-                state, metrics = trainer.pretrain_disc(state)
-                continue
-            state, metrics = trainer.chunk(state, n, mode)
-            iteration += n
+        for first, stop in trainer.schedule.chunks(start_iteration):
+            state, metrics = trainer.chunk(state, first, stop)
+            n, iteration = stop - first, stop
             metrics = jax.device_get(metrics)
             _check_finite(metrics, run, trainer, iteration)
             ev = trainer.evaluate(state, jax.random.fold_in(eval_key, iteration))
@@ -416,6 +412,10 @@ def _results(run: RunSpec, trainer, info: dict, history: list[dict], last_eval, 
         "completed": iteration >= trainer.total_iterations,
         "gradient_steps": int(history[-1]["gradient_steps"]) if history else 0,
         "device": device_description(),
+        # this process's XLA compilation: seconds and programs (one training chunk, one evaluation
+        # and one initialisation per run)
+        "compile_s": trainer.compile_s,
+        "compiled_programs": trainer.programs,
         "config_hash": info["config_hash"],
     }
 

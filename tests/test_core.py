@@ -190,16 +190,21 @@ def test_rl_on_driving_toy_reaches_expert(algo, toy_runs, driving_spec):
     assert np.all(progress >= 0.9), (algo, returns, random_return)
 
 
-def test_training_chunk_is_traced_once(toy_runs):
-    trainer, state, _ = toy_runs["sarc"]
-    n = trainer.plan()[-1][1]
-    compiled = trainer._compiled[f"chunk-train-{n}"]
-    traces, cache = trainer.trace_count, compiled._cache_size()
-    state, _ = trainer.chunk(state, n, "train")
-    state, _ = trainer.chunk(state, n, "train")
+def test_a_run_compiles_one_training_chunk(driving_spec):
+    # Warm-up, pre-training, training, a short last chunk and a resume between evaluations: one program.
+    cfg = TrainConfig("sarc", **{**TOY, "loops": 2, "min_steps": 100, "hidden": (8, 8), "total_steps": 1250,
+                                 "eval_every": 500})
+    trainer = Trainer(driving_spec, cfg)
+    assert trainer.schedule.chunks(0) == [(0, 10), (10, 20), (20, 25)]  # evaluations at 500, 1000, 1250 steps
+    state = trainer.init([0, 1])
+    for first, stop in trainer.schedule.chunks(0):
+        state, _ = trainer.chunk(state, first, stop)
+        trainer.evaluate(state, jax.random.PRNGKey(0))
+    state, _ = trainer.chunk(state, 13, 20)  # from an iteration between two evaluations
     jax.block_until_ready(state)
-    assert trainer.trace_count == traces
-    assert compiled._cache_size() == cache == 1
+    assert trainer.trace_count == 1
+    assert trainer.programs == 3  # init, chunk, evaluate
+    assert trainer.compile_s > 0
 
 
 def test_vmapped_seeds_equal_seeds_run_alone(driving_spec):
@@ -207,8 +212,7 @@ def test_vmapped_seeds_equal_seeds_run_alone(driving_spec):
     trainer = Trainer(driving_spec, cfg)
 
     def short_run(seeds):
-        state, _ = trainer.chunk(trainer.init(seeds), 1, "warmup")
-        state, _ = trainer.chunk(state, 2, "train")
+        state, _ = trainer.chunk(trainer.init(seeds), 0, 3)  # one warm-up and two training iterations
         return jax.device_get(state), trainer.evaluate(state, jax.random.PRNGKey(3))["returns"]
 
     both, both_returns = short_run([0, 1])
@@ -245,7 +249,7 @@ def test_trainer_stores_time_limit_ends_as_not_done(driving_spec):
     cfg = TrainConfig("sac", num_envs=num_envs, train_every=num_envs * per_env, min_steps=num_envs * per_env,
                       episode_length=length, replay_size=num_envs * per_env, hidden=(8, 8))
     trainer = Trainer(driving_spec, cfg)
-    state, _ = trainer.chunk(trainer.init([0]), 1, "warmup")
+    state, _ = trainer.chunk(trainer.init([0]), 0, 1)  # the warm-up iteration
     data = jax.device_get(state.buffer.data)
     # The buffer rows are step-major: row t * num_envs + e is env e's t-th step.
     shaped = lambda x: np.asarray(x)[0].reshape(per_env, num_envs, *np.shape(x)[2:])

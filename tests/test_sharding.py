@@ -22,8 +22,7 @@ out = {}
 for devices in (1, 4):
     trainer = Trainer(make_env("driving1d"), cfg)
     state = place_on_devices(trainer.init([0, 1, 2, 3]), devices)
-    for mode, n in trainer.plan():
-        state = trainer.pretrain_disc(state)[0] if mode == "pretrain" else trainer.chunk(state, n, mode)[0]
+    state = trainer.train(state)[0]
     shards = {str(s.device) for s in state.agent.actor_params["params"]["mean"]["kernel"].addressable_shards}
     ev = trainer.evaluate(state, jax.random.PRNGKey(3))
     out[devices] = {"returns": np.asarray(ev["returns"]).tolist(), "devices_used": len(shards),
@@ -32,8 +31,7 @@ one_seed = {}
 for devices in (1, 4):
     trainer = Trainer(make_env("driving1d"), cfg.replace(num_envs=4, train_every=40))
     state = place_on_devices(trainer.init([7]), devices)
-    for mode, n in trainer.plan():
-        state = trainer.pretrain_disc(state)[0] if mode == "pretrain" else trainer.chunk(state, n, mode)[0]
+    state = trainer.train(state)[0]
     shards = {str(s.device) for s in state.env_state.obs.addressable_shards}
     ev = trainer.evaluate(state, jax.random.PRNGKey(3))
     one_seed[devices] = {"returns": np.asarray(ev["returns"]).tolist(), "devices_used": len(shards),
