@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 from brax.envs.base import Env, State, Wrapper
 
-from envs.registry import BRAX_TASKS, EnvSpec
+from envs.spec import BRAX_TASKS, EnvSpec
 
 # The physics pipelines `brax.envs.base.PipelineEnv` accepts in brax 0.14.2.
 BACKENDS = ("mjx", "generalized", "positional", "spring")

@@ -33,7 +33,7 @@ import mujoco
 from brax.envs.base import Env, State
 from mujoco import mjx
 
-from envs.registry import EnvSpec
+from envs.spec import EnvSpec
 
 ASSETS = os.path.join(os.path.dirname(__file__), "assets")
 MAX_DISPLACEMENT = 0.033  # metres per axis per env step at |a| = 1

@@ -25,7 +25,8 @@ from arc_jax.config import TrainConfig
 from arc_jax.demos import Demos, load_demos, save_demos
 from arc_jax.loop import Trainer, TrainState
 from envs import driving1d
-from envs.registry import EnvSpec, make_env
+from envs.registry import make_env
+from envs.spec import EnvSpec
 
 ALGOS = ("gail", "f_max_rkl", "arc_gail", "arc_f_max_rkl", "naive_diff_gail", "naive_diff_f_max_rkl", "bc")
 

@@ -22,7 +22,8 @@ from omegaconf import OmegaConf
 from arc_jax.checkpoint import CheckpointError
 from arc_jax.demos import save_demos
 from arc_jax.evaluate import record
-from envs.registry import BRAX_TASKS, EnvSpec, make_env
+from envs.registry import make_env
+from envs.spec import BRAX_TASKS, EnvSpec
 
 CONTROLLERS = {
     "fetch_reach": "envs.fetch.reach_expert",

@@ -21,7 +21,7 @@ from arc_jax.demos import save_demos
 from arc_jax.evaluate import record, rollout
 from arc_jax.export import export_state
 from arc_jax.runs import RESULTS_FILE
-from envs.registry import DEMO_DIR
+from envs.spec import DEMO_DIR
 
 EXPERT_DIR = os.path.join(os.path.dirname(DEMO_DIR), "experts")
 # One SAC update per env step (update-to-data 1) from 8 envs. Measured on hopper (docs/EXPERTS.md):

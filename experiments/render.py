@@ -23,7 +23,8 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
-from envs.registry import EnvSpec, make_env  # noqa: E402
+from envs.registry import make_env  # noqa: E402
+from envs.spec import EnvSpec  # noqa: E402
 
 
 def _host_model(spec: EnvSpec) -> mujoco.MjModel:

@@ -12,7 +12,8 @@ from arc_jax.config import TrainConfig
 from arc_jax.demos import DemoError, load_demos, normaliser, save_demos
 from arc_jax.loop import Trainer
 from envs import driving1d
-from envs.registry import DEMO_DIR, KNOWN_ENVS
+from envs.registry import KNOWN_ENVS
+from envs.spec import DEMO_DIR
 from experiments.run import compose
 
 N, T = 2, 5
