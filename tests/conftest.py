@@ -26,7 +26,7 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
 
 import pytest  # noqa: E402
 
-from experiments.driving_report import driving_demos  # noqa: E402
+from experiments.analyses.driving_report import driving_demos  # noqa: E402
 
 
 @pytest.fixture(scope="session")

@@ -19,7 +19,14 @@ from arc_jax.loop import Trainer
 from arc_jax.networks import LOG_STD_MIN, MLPDiscriminator, make_discriminator
 from arc_jax.types import Transition
 from envs.registry import make_env
-from experiments.driving_report import ALGOS, FIXED_TOY_SETTINGS, TOY_SETTINGS, action_error, driving_demos, train
+from experiments.analyses.driving_report import (
+    ALGOS,
+    FIXED_TOY_SETTINGS,
+    TOY_SETTINGS,
+    action_error,
+    driving_demos,
+    train,
+)
 
 
 def _fixed_batches(n: int = 128, dim: int = 3):

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from arc_jax import tabular
-from experiments import gradient_accuracy, gridworld, snr, theorem2
+from experiments.analyses import gradient_accuracy, gridworld, snr, theorem2
 
 # ----------------------------------------------------------------------------- grid world
 

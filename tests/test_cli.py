@@ -14,10 +14,10 @@ import pytest
 
 from experiments import action_profile as action_profile_cli
 from experiments import report
-from experiments import reward_probe as reward_probe_cli
 from experiments import run as run_cli
 from experiments import suite as suite_cli
 from experiments import table as table_cli
+from experiments.analyses import reward_probe as reward_probe_cli
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # Small networks and budgets: these tests check plumbing, not learning.

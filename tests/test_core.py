@@ -20,7 +20,7 @@ from arc_jax.loop import Trainer
 from arc_jax.networks import LOG_STD_MAX, LOG_STD_MIN, Actor, squashed_sample
 from arc_jax.types import Transition
 from envs import driving1d
-from experiments.driving_report import train
+from experiments.analyses.driving_report import train
 
 GAMMA = 0.9
 

@@ -1,6 +1,6 @@
 """Appendix A.2 (Figure 8): SNR of grad_a Q with and without the decomposition Q = r + C.
 
-    python -m experiments.snr [out=DIR] [n_samples=200000] [s_r_over_s_c=1.0] [rhos=-0.5,0,0.5]
+    python -m experiments.analyses.snr [out=DIR] [n_samples=200000] [s_r_over_s_c=1.0] [rhos=-0.5,0,0.5]
 
 Formula (Eq. 26): with the decomposition the estimate is grad r + grad C + eps_c, grad r exact, so
 

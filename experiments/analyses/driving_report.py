@@ -1,8 +1,8 @@
 """Every algorithm on the 1D driving toy from its demos: final true return and action error vs the expert.
 
-    python -m experiments.driving_report                 # all algorithms on driving1d_fixed, 5000 env steps, seeds 0 1
-    python -m experiments.driving_report --algos arc_gail gail --steps 3000 --seeds 0
-    python -m experiments.driving_report --env driving1d # the SPEC's terminating toy (GAIL variants rush the goal)
+    python -m experiments.analyses.driving_report      # all algorithms on driving1d_fixed, 5000 env steps, seeds 0 1
+    python -m experiments.analyses.driving_report --algos arc_gail gail --steps 3000 --seeds 0
+    python -m experiments.analyses.driving_report --env driving1d   # the SPEC's terminating toy (GAIL variants rush)
 
 The imitation report runs on `driving1d_fixed` (no termination at the goal, 12 steps; envs/driving1d.py
 says why) with FIXED_TOY_SETTINGS. The action error is the mean |a - expert(x)| along the deterministic

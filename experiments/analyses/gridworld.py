@@ -1,6 +1,6 @@
 """Policy iteration with C and with Q on the 4x4 grid world of appendix E.1 (the paper's Figure 2).
 
-    python -m experiments.gridworld [out=DIR] [gamma=0.9] [size=4]
+    python -m experiments.analyses.gridworld [out=DIR] [gamma=0.9] [size=4]
 
 Writes DIR/gridworld.json (for each method: final policy as a grid of moves, improvement steps,
 evaluation sweeps, the state x action table and the greedy-action value grid) and DIR/gridworld.png

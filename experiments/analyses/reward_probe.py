@@ -1,6 +1,6 @@
 """What the agent's reward sees: the discriminator of a saved run, probed three ways.
 
-    python -m experiments.reward_probe RUN_DIR [step=N] [batches=4] [out=FILE.json]
+    python -m experiments.analyses.reward_probe RUN_DIR [step=N] [batches=4] [out=FILE.json]
 
 The discriminator is trained on mixed batches (256 expert + 256 replay pairs, one batch-norm call);
 the ARC actor and critic compute r(s, a~) on batches of the current policy's actions alone. With
@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     dirs = [a for a in argv if "=" not in a]
     if len(dirs) != 1:
-        print("usage: python -m experiments.reward_probe RUN_DIR [step=N] [batches=4] [out=FILE.json]",
+        print("usage: python -m experiments.analyses.reward_probe RUN_DIR [step=N] [batches=4] [out=FILE.json]",
               file=sys.stderr)
         return 2
     opts = parse_overrides([a for a in argv if "=" in a], {"step": None, "batches": 4, "out": None})

@@ -1,6 +1,6 @@
 """Appendix D.2: fitting C (Q_hat = r + C_hat) gives a better grad_a Q than fitting Q directly.
 
-    python -m experiments.gradient_accuracy [epochs=1000] [repeats=5] [out=DIR] [eval_every=10] ...
+    python -m experiments.analyses.gradient_accuracy [epochs=1000] [repeats=5] [out=DIR] [eval_every=10] ...
 
 Set-up (the appendix leaves these open; our choices):
 - Driving toy of `envs/driving1d.py`: x' = clip(x + a, 0, 1), the episode ends at x >= 1 (terminal)

@@ -1,6 +1,6 @@
 """Appendix A.1, Theorem 2 (Figure 7): an accurate approximation can have an arbitrarily wrong gradient.
 
-    python -m experiments.theorem2 [out=DIR] [eps=0.05] [big_d=5.0] [x0=0.5]
+    python -m experiments.analyses.theorem2 [out=DIR] [eps=0.05] [big_d=5.0] [x0=0.5]
 
 f(x) = sin(2 x) + x^2 / 2 on A = [-2, 2] (any differentiable f works), and
 f_hat(x) = f(x) + eps sin(b (x - x0)) with b = 2 D / eps. On a dense grid we check
