@@ -68,3 +68,24 @@ def get_algorithm(name: str) -> Algorithm:
     if name not in ALGORITHMS:
         raise UnknownAlgorithmError(f"unknown algo '{name}'; known algos: {', '.join(ALGORITHMS)}")
     return ALGORITHMS[name]
+
+
+def learner_groups(configs) -> list[list[int]]:
+    """Indices of `configs` (TrainConfigs) grouped by shared learner, in order of first appearance.
+
+    Two runs share a learner, and so one vmapped program, when their algorithms differ only in the
+    reward transform (e.g. gail and f_max_rkl; arc_gail and arc_f_max_rkl; the Naive-Diff pair) and
+    every other setting is equal. The transform then is data per member (`Trainer(transforms=...)`).
+    """
+
+    def key(cfg):
+        a = get_algorithm(cfg.algo)
+        shape = (a.family, a.learner, a.critic, a.reward_source, a.discriminator)
+        if a.reward_source != "disc":  # no reward transform to vary: a group of its own
+            shape += (a.name,)
+        return shape, cfg.replace(algo="", reward_transform=None)
+
+    groups: dict = {}
+    for i, cfg in enumerate(configs):
+        groups.setdefault(key(cfg), []).append(i)
+    return list(groups.values())

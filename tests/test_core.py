@@ -132,8 +132,8 @@ def test_actor_update_uses_reward_only_when_it_differentiates_it(critic, uses_re
     obs = jnp.linspace(0.0, 1.0, 16)[:, None]
     batch = _probe_batch(obs, jnp.zeros(16), jnp.zeros(16), obs)
     key = jax.random.PRNGKey(2)
-    # Two rewards that agree at the stored actions' obs but have different action gradients.
-    other_reward = lambda o, a: -100.0 * jnp.square(a[:, 0] + 0.5)
+    # Two rewards that agree at the stored pairs (action 0) but have different action gradients.
+    other_reward = lambda o, a: driving1d.reward_fn(o, jnp.zeros_like(a)) + 50.0 * a[:, 0]
     after_true = agent.update(state, batch, driving1d.reward_fn, key)[0].actor_params
     after_other = agent.update(state, batch, other_reward, key)[0].actor_params
     pairs = zip(jax.tree.leaves(after_true), jax.tree.leaves(after_other), strict=True)
@@ -141,7 +141,8 @@ def test_actor_update_uses_reward_only_when_it_differentiates_it(critic, uses_re
     if uses_reward:
         assert diff > 1e-2
     else:
-        # SAC's critic step also ignores reward_fn (it reads batch.reward), so nothing may differ.
+        # SAC's critic takes r at the stored pairs as a constant and its actor has no reward term:
+        # nothing may differ.
         assert diff == 0.0
 
 

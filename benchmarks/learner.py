@@ -1,0 +1,128 @@
+"""The learner alone: one training call's `loops` x {1 discriminator step, 1 agent step}, timed.
+
+    python benchmarks/learner.py --env hopper --algos gail arc_gail --seeds 1 5 --out learner.json
+    python benchmarks/learner.py ... --critic-unroll 1 10 --loop-unroll 1 2
+
+The configs are the CLI's (`experiments.run.compose`: env file, algo file, the env's per-family
+overrides), the buffer holds random transitions of the env's shapes and the expert data are the
+shipped demos; only the learning half of an iteration is compiled and timed (no env steps), as
+`jit(vmap(Trainer._learn))` over seeds with the state donated, median of `--repeats` calls after a
+compiling one. `us_per_critic_step` is the call's time over its critic steps (`loops x critic_steps`,
+the discriminator and actor steps included): SARC takes 10 critic steps per agent step, SAC 1.
+
+Run as a script (not `-m`) so that `PYTHONPATH` chooses the tree measured: the same file times an
+earlier checkout of the library (`--label before`, `PYTHONPATH=<that tree>`) on the same card.
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import json
+import os
+import statistics
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+def build(env: str, algo: str, overrides: list[str]):
+    from experiments.run import compose, prepare
+
+    run = compose([f"env={env}", f"algo={algo}", "seeds=1", "run_dir=/tmp/learner-bench", *overrides])
+    spec, demos, trainer, _ = prepare(run)
+    return spec, demos, trainer
+
+
+def fill_buffer(trainer, state, seed: int = 0):
+    """A full-enough buffer of random transitions (obs ~ N(0, 1), actions ~ U[-1, 1])."""
+    from arc_jax import buffer as replay
+    from arc_jax.types import Transition
+
+    n = min(trainer.cfg.replay_size, 20_000)
+    rng = np.random.default_rng(seed)
+    o, a = trainer.spec.obs_size, trainer.spec.action_size
+    members = jax.tree_util.tree_leaves(state)[0].shape[0]
+    data = Transition(
+        obs=jnp.asarray(rng.normal(size=(members, n, o)), jnp.float32),
+        action=jnp.asarray(rng.uniform(-1, 1, size=(members, n, a)), jnp.float32),
+        reward=jnp.asarray(rng.normal(size=(members, n)), jnp.float32),
+        next_obs=jnp.asarray(rng.normal(size=(members, n, o)), jnp.float32),
+        done=jnp.zeros((members, n), jnp.float32),
+    )
+    return state.replace(buffer=jax.vmap(replay.add)(state.buffer, data))
+
+
+def measure(trainer, seeds: int, repeats: int) -> dict:
+    state = fill_buffer(trainer, trainer.init(list(range(seeds))))
+    takes_steps = "steps" in inspect.signature(trainer._learn).parameters  # the earlier trainer's signature
+    learn = (lambda s: trainer._learn(s, trainer.cfg.loops)[0]) if takes_steps else (lambda s: trainer._learn(s)[0])
+    fn = jax.jit(jax.vmap(learn), donate_argnums=0)
+    t = time.perf_counter()
+    state = jax.block_until_ready(fn(state))
+    first = time.perf_counter() - t
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        state = jax.block_until_ready(fn(state))
+        times.append(time.perf_counter() - t)
+    call = statistics.median(times)
+    cfg = trainer.cfg
+    critic_steps = cfg.loops * cfg.critic_steps
+    finite = all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree_util.tree_leaves(state.agent)
+                 if jnp.issubdtype(x.dtype, jnp.floating))
+    return {
+        "seeds": seeds,
+        "loops": cfg.loops,
+        "critic_steps": cfg.critic_steps,
+        "call_s": call,
+        "calls_s": times,
+        "compile_and_first_s": first,
+        "us_per_agent_step": 1e6 * call / cfg.loops,
+        "us_per_critic_step": 1e6 * call / critic_steps,
+        "us_per_critic_step_per_seed": 1e6 * call / critic_steps / seeds,
+        "finite": finite,
+    }
+
+
+def main(argv=None) -> list[dict]:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--env", default="hopper")
+    p.add_argument("--algos", nargs="+", default=["gail", "arc_gail"])
+    p.add_argument("--seeds", nargs="+", type=int, default=[1, 5])
+    p.add_argument("--critic-unroll", nargs="+", type=int, default=[1])
+    p.add_argument("--loop-unroll", nargs="+", type=int, default=[1])
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--label", default="today", help="names the tree measured (e.g. before)")
+    p.add_argument("--set", nargs="*", default=[], help="extra key=value settings for every config")
+    p.add_argument("--out", required=True, help="JSON path, rewritten after every measurement")
+    args = p.parse_args(argv)
+    rows: list[dict] = []
+    device = jax.devices()[0]
+    for algo in args.algos:
+        for cu in args.critic_unroll:
+            for lu in args.loop_unroll:
+                unroll = [] if args.label == "before" else [f"critic_unroll={cu}", f"loop_unroll={lu}"]
+                spec, demos, trainer = build(args.env, algo, [*unroll, *args.set])
+                for seeds in args.seeds:
+                    row = {"label": args.label, "env": args.env, "algo": algo, "critic_unroll": cu, "loop_unroll": lu,
+                           **measure(trainer, seeds, args.repeats),
+                           "device": getattr(device, "device_kind", device.platform), "jax": jax.__version__}
+                    rows.append(row)
+                    print(json.dumps({k: (round(v, 2) if isinstance(v, float) else v) for k, v in row.items()
+                                      if k != "calls_s"}), flush=True)
+                    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+                    with open(args.out, "w") as f:
+                        json.dump({"benchmark": "learner", "command": " ".join(sys.argv), "results": rows}, f, indent=1)
+                if args.label == "before":
+                    break
+            if args.label == "before":
+                break
+    return rows
+
+
+if __name__ == "__main__":
+    main()
