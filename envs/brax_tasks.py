@@ -7,22 +7,36 @@ clamps only where `ctrllimited`; clipping here makes "the action space is [-1, 1
 backend). No time limit or auto-reset: `done` is Brax's termination (e.g. Ant or Hopper falling);
 the 1000-step limit is `EnvSpec.episode_length`, applied by the trainers.
 
+Physics (MJX only): `physics` sets the constraint solver's options on the env's system (Brax's
+`PipelineEnv.sys`, through `sys.tree_replace`): `solver` ("newton" or "cg"), `iterations` (solver
+iterations) and `ls_iterations` (line-search iterations per solver iteration). None keeps Brax's own:
+the xml's Newton with 4 iterations and MuJoCo's 50 line-search iterations for hopper, walker2d and
+halfcheetah; Newton, 1 iteration, 4 line-search iterations (and Euler damping off) for Brax's MJX ant.
+The experiments' defaults are in `experiments/conf/env/<name>.yaml` (`physics:`), measured by
+`benchmarks/physics.py`.
+
 Observation / action sizes (Brax 0.14.2, which drops the Gym v2 contact forces):
 ant 27 / 8, halfcheetah 17 / 6, hopper 11 / 3, walker2d 17 / 6.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import brax.envs
 import jax
 import jax.numpy as jnp
 from brax.envs.base import Env, State, Wrapper
+from mujoco import mjx
 
 from envs.registry import BRAX_TASKS, EnvSpec
 
 # The physics pipelines `brax.envs.base.PipelineEnv` accepts in brax 0.14.2.
 BACKENDS = ("mjx", "generalized", "positional", "spring")
 SIZES = {"ant": (27, 8), "halfcheetah": (17, 6), "hopper": (11, 3), "walker2d": (17, 6)}
+# The MJX solver options a `physics` mapping may set, and the solvers MJX has.
+PHYSICS_KEYS = ("solver", "iterations", "ls_iterations")
+SOLVERS = {"newton": mjx.SolverType.NEWTON, "cg": mjx.SolverType.CG}
 
 
 class ClipAction(Wrapper):
@@ -38,19 +52,83 @@ class ClipAction(Wrapper):
         return int(jax.eval_shape(self.env.reset, jax.random.PRNGKey(0)).obs.shape[-1])
 
 
-def make_brax_env(name: str, backend: str = "mjx") -> Env:
-    """Brax's env `name` on `backend`, with actions clipped to [-1, 1]."""
+def check_physics(physics: Mapping | None) -> dict | None:
+    """The `physics` mapping, checked: keys among PHYSICS_KEYS, solver in SOLVERS, positive integer
+    iteration counts. Raises ValueError with one line naming the problem and the valid choices."""
+    if physics is None:
+        return None
+    if not isinstance(physics, Mapping):
+        raise ValueError(f"physics must be a mapping of {', '.join(PHYSICS_KEYS)}, got {physics!r}")
+    unknown = sorted(set(physics) - set(PHYSICS_KEYS))
+    if unknown:
+        raise ValueError(f"unknown physics setting(s) {unknown}; valid: {', '.join(PHYSICS_KEYS)}")
+    out = dict(physics)
+    if "solver" in out and out["solver"] not in SOLVERS:
+        raise ValueError(f"unknown MJX solver {out['solver']!r}; valid solvers: {', '.join(SOLVERS)}")
+    for key in ("iterations", "ls_iterations"):
+        if key in out:
+            value = out[key]
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"physics {key} must be a positive integer, got {value!r}")
+    return out
+
+
+def physics_of(env: Env) -> dict:
+    """The solver options an MJX env steps with: {"solver", "iterations", "ls_iterations"}."""
+    opt = env.unwrapped.sys.opt
+    names = {int(v): k for k, v in SOLVERS.items()}
+    return {
+        "solver": names.get(int(opt.solver), str(opt.solver)),
+        "iterations": int(opt.iterations),
+        "ls_iterations": int(opt.ls_iterations),
+    }
+
+
+def _set_physics(env: Env, physics: dict) -> None:
+    """Replace the solver options of `env`'s system in place (only those that differ, so settings
+    equal to Brax's leave its system untouched)."""
+    pipeline_env = env.unwrapped
+    current = physics_of(env)
+    changes = {}
+    for key, value in physics.items():
+        if value != current[key]:
+            changes[f"opt.{key}"] = SOLVERS[value] if key == "solver" else int(value)
+    if changes:
+        pipeline_env.sys = pipeline_env.sys.tree_replace(changes)
+
+
+def make_brax_env(name: str, backend: str = "mjx", physics: Mapping | None = None) -> Env:
+    """Brax's env `name` on `backend`, with actions clipped to [-1, 1].
+
+    physics: None (Brax's own solver options) or a mapping of some of PHYSICS_KEYS (MJX only).
+    """
     if name not in BRAX_TASKS:
         raise ValueError(f"unknown Brax task '{name}'; known: {', '.join(BRAX_TASKS)}")
     if backend not in BACKENDS:
         raise ValueError(f"unknown Brax backend '{backend}'; valid backends: {', '.join(BACKENDS)}")
-    return ClipAction(brax.envs.get_environment(name, backend=backend))
+    physics = check_physics(physics)
+    if physics is not None and backend != "mjx":
+        raise ValueError(f"physics settings ({', '.join(PHYSICS_KEYS)}) apply to the mjx backend only, not '{backend}'")
+    env = ClipAction(brax.envs.get_environment(name, backend=backend))
+    if physics:
+        _set_physics(env, physics)
+    return env
 
 
-def make(name: str, backend: str = "mjx", episode_length: int = 1000) -> EnvSpec:
+def brax_physics(name: str) -> dict:
+    """Brax's own MJX solver options for task `name` (what `physics=None` steps with)."""
+    return physics_of(make_brax_env(name, "mjx"))
+
+
+def make(name: str, backend: str = "mjx", episode_length: int = 1000, physics: Mapping | None = None) -> EnvSpec:
     """The `EnvSpec` of a Brax task: family 'mujoco', no differentiable reward, no hand-coded expert
-    (Mujoco experts are SAC policies, see `experiments.expert`)."""
-    env = make_brax_env(name, backend)
+    (Mujoco experts are SAC policies, see `experiments.expert`).
+
+    physics: None (Brax's own) or a mapping of some of PHYSICS_KEYS; `info["physics"]` records the
+    options the env steps with (None on the other backends).
+    """
+    env = make_brax_env(name, backend, physics)
+    effective = physics_of(env) if backend == "mjx" else None
     return EnvSpec(
         name=name,
         env=env,
@@ -58,5 +136,5 @@ def make(name: str, backend: str = "mjx", episode_length: int = 1000) -> EnvSpec
         family="mujoco",
         reward_fn=None,
         expert=None,
-        info={"backend": backend, "dt": float(env.unwrapped.dt)},
+        info={"backend": backend, "dt": float(env.unwrapped.dt), "physics": effective},
     )

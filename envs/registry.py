@@ -51,8 +51,13 @@ class UnknownEnvError(ValueError):
     pass
 
 
-def make_env(name: str, backend: str | None = None, episode_length: int | None = None) -> EnvSpec:
-    """Resolve an env name. backend: the Brax physics backend for the Mujoco tasks (default 'mjx')."""
+def make_env(
+    name: str, backend: str | None = None, episode_length: int | None = None, physics: dict | None = None
+) -> EnvSpec:
+    """Resolve an env name. backend: the Brax physics backend for the Mujoco tasks (default 'mjx');
+    physics: the MJX solver options of the Mujoco tasks (None: Brax's own; see `envs.brax_tasks`)."""
+    if physics is not None and name not in BRAX_TASKS:
+        raise ValueError(f"physics settings apply to the Mujoco tasks ({', '.join(BRAX_TASKS)}) only, not '{name}'")
     if name in ("driving1d", "driving1d_fixed"):
         from envs import driving1d
 
@@ -68,7 +73,7 @@ def make_env(name: str, backend: str | None = None, episode_length: int | None =
     if name in BRAX_TASKS:
         from envs import brax_tasks
 
-        return brax_tasks.make(name, backend=backend or "mjx", episode_length=episode_length or 1000)
+        return brax_tasks.make(name, backend=backend or "mjx", episode_length=episode_length or 1000, physics=physics)
     if name in FETCH_TASKS:
         from envs import fetch
 
