@@ -1,6 +1,6 @@
 """A run directory: what `experiments.run` writes, and how to load a trained state back from it.
 
-    run_dir/run.json          env, algo, seeds, backend, demo path, config (TrainConfig), config_hash
+    run_dir/run.json          env, algo, seeds, backend, physics, demo path, config (TrainConfig), config_hash
     run_dir/checkpoints/      orbax checkpoints of the whole TrainState (see arc_jax.checkpoint)
     run_dir/metrics.jsonl     one JSON line per evaluation
     run_dir/results.json      the final summary
@@ -47,7 +47,11 @@ def build_trainer(info: dict) -> tuple[Trainer, Demos | None]:
     from envs.registry import make_env
 
     cfg = TrainConfig.from_dict(info["config"])
-    spec = make_env(info["env"], backend=info.get("backend"), episode_length=cfg.episode_length)
+    # A run.json without `physics` is of a run that stepped with Brax's own solver options.
+    physics = info.get("physics")
+    if physics is not None:
+        physics = {k: physics[k] for k in ("solver", "iterations", "ls_iterations")}
+    spec = make_env(info["env"], backend=info.get("backend"), episode_length=cfg.episode_length, physics=physics)
     demos = None
     if info.get("demo"):
         demos = load_demos(info["demo"], spec.obs_size, spec.action_size, env=spec.name)

@@ -9,6 +9,10 @@ steps), `profile/` (budget presets) and the command line. Any `TrainConfig` fiel
 the top level (`alpha=0.5`); it wins over the files. Bad input exits non-zero with one line that
 names the problem and the valid choices, before anything is written to `run_dir`.
 
+The Mujoco tasks step with the MJX solver options of their env file (`physics:` in
+`env/<name>.yaml`: solver, iterations, ls_iterations; `env.physics.ls_iterations=N` edits one);
+`physics=brax` gives Brax's own. run.json records the options a run stepped with.
+
 run_dir gets: run.json (the resolved config), metrics.jsonl, tb/ (TensorBoard), checkpoints/,
 curves.png, actions.png (Fetch tasks), results.json, table.md.
 """
@@ -29,10 +33,12 @@ from experiments.report import results_table
 
 CONF_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "conf")
 HYDRA_KEYS = (
-    "seeds", "run_dir", "resume", "demo", "backend", "devices", "checkpoint_every", "progress",
+    "seeds", "run_dir", "resume", "demo", "backend", "physics", "devices", "checkpoint_every", "progress",
     "tensorboard", "eval_seed", "time_budget_s", "env", "algo", "profile",
 )
 QUICK_DEFAULT = ["profile=quick"]
+# physics=: "env" (the env file's `physics:` block of MJX solver options) or "brax" (Brax's own)
+PHYSICS_PRESETS = ("env", "brax")
 EXIT_BAD_INPUT, EXIT_NOT_FINITE = 2, 3
 
 
@@ -99,6 +105,9 @@ class RunSpec:
     tensorboard: bool
     eval_seed: int
     time_budget_s: float | None = None
+    # MJX solver options of a Mujoco task (envs.brax_tasks), None: Brax's own; and where they came from
+    physics: dict | None = None
+    physics_preset: str = "env"
 
 
 def compose(argv: list[str]) -> RunSpec:
@@ -147,6 +156,14 @@ def compose(argv: list[str]) -> RunSpec:
     env_file.pop("family", None)
     env_backend = env_file.pop("backend", None)
     backend = raw.get("backend") or env_backend
+    env_physics = env_file.pop("physics", None)
+    physics_preset = raw.get("physics") or "env"
+    if physics_preset not in PHYSICS_PRESETS:
+        raise UsageError(
+            f"unknown physics '{physics_preset}'; valid: env (the env file's solver settings), brax (Brax's own)"
+        )
+    # The env file's block is MJX solver options: other backends and physics=brax keep Brax's own.
+    physics = env_physics if physics_preset == "env" and backend == "mjx" else None
     family_overrides = (env_file.pop("family_overrides", None) or {}).get(family, {})
 
     # Precedence: TrainConfig defaults < env file < algo file < env's per-family overrides
@@ -189,6 +206,8 @@ def compose(argv: list[str]) -> RunSpec:
         tensorboard=bool(raw["tensorboard"]),
         eval_seed=int(raw["eval_seed"]),
         time_budget_s=None if raw.get("time_budget_s") is None else float(raw["time_budget_s"]),
+        physics=physics,
+        physics_preset=physics_preset,
     )
 
 
@@ -201,7 +220,7 @@ def prepare(run: RunSpec):
     from envs.registry import make_env
 
     try:
-        spec = make_env(run.env, backend=run.backend, episode_length=run.config.episode_length)
+        spec = make_env(run.env, backend=run.backend, episode_length=run.config.episode_length, physics=run.physics)
     except ValueError as e:
         raise UsageError(str(e)) from e
     algo = get_algorithm(run.algo)
@@ -228,6 +247,8 @@ def prepare(run: RunSpec):
         "algo": run.algo,
         "seeds": run.seeds,
         "backend": run.backend,
+        # the solver options the env steps with (Mujoco tasks on MJX; None elsewhere)
+        "physics": None if spec.info.get("physics") is None else {"preset": run.physics_preset, **spec.info["physics"]},
         "demo": demo_path if algo.imitation else None,
         "config": run.config.to_dict(),
         "config_hash": run.config.hash(),
@@ -248,6 +269,24 @@ def device_description() -> str:
     d = jax.devices()[0]
     kind = getattr(d, "device_kind", d.platform)
     return f"{len(jax.devices())}x {kind} ({d.platform}), jax {jax.__version__}"
+
+
+def _check_same_physics(run: RunSpec, stored: dict, info: dict) -> None:
+    """A resumed run keeps its physics. A run.json without `physics` is of a run that stepped with
+    Brax's own solver options (they were the only ones before the setting existed)."""
+    from envs.brax_tasks import PHYSICS_KEYS, brax_physics
+
+    def options(physics):
+        return None if physics is None else {k: physics[k] for k in PHYSICS_KEYS}
+
+    given = options(info["physics"])
+    if "physics" in stored:
+        before = options(stored["physics"])
+    else:
+        before = brax_physics(run.env) if given is not None else None
+    if before != given:
+        hint = " (pass physics=brax)" if before is not None and before == brax_physics(run.env) else ""
+        raise UsageError(f"cannot resume {run.run_dir}: it ran with physics {before}, this run's is {given}{hint}")
 
 
 # -- the host loop ---------------------------------------------------------------------------------
@@ -273,6 +312,7 @@ def train(run: RunSpec) -> dict:
                 f"cannot resume {run.run_dir}: its config differs from this one "
                 f"(setting: (stored, given) = {diff or {'seeds': (stored['seeds'], info['seeds'])}})"
             )
+        _check_same_physics(run, stored, info)
         if checkpoint.latest_step(run.run_dir) is not None:
             state, meta = checkpoint.restore(run.run_dir, state)
             start_iteration, history, wall_before = meta["iteration"], meta["history"], meta["wall_clock_s"]

@@ -12,6 +12,7 @@ run_dir: null          # default: runs/<env>-<algo>-<time>
 resume: false          # continue the run in run_dir from its last checkpoint
 demo: null             # default: envs/demos/<env>.npz
 backend: null          # Brax physics backend for the Mujoco tasks (default: the env file's)
+physics: env           # MJX solver options of the Mujoco tasks: env (the env file's physics:) or brax (Brax's own)
 devices: 1             # 1, a count, or "all": seeds are split across local devices
 checkpoint_every: 1    # evaluations between checkpoints
 progress: true

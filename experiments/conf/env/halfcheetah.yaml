@@ -1,6 +1,10 @@
 name: halfcheetah
 family: mujoco
 backend: mjx
+# MJX solver options (experiments.run physics=brax: Brax's own, the xml's Newton with 4 iterations and
+# MuJoCo's 50 line-search iterations). The line search capped at 4, the iterations kept: the shipped
+# expert's returns and trajectories are unchanged and a step costs a fraction (benchmarks/physics.py).
+physics: {solver: newton, iterations: 4, ls_iterations: 4}
 episode_length: 1000
 num_envs: 100          # vectorised (10 env steps each per training call); train_every and loops keep the paper's ratio
 train_every: 1000
