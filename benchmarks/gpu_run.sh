@@ -1,24 +1,24 @@
 #!/usr/bin/env bash
-# The GPU benchmarks: throughput (4 algos), peers (Brax SAC, rejax SAC), scaling (envs, seeds), the
-# plot and a summary table, each call within a wall-clock budget (default 480 s of stages).
-#
-# On the device machine (one H100 or H200, jax CUDA preinstalled), from the repo root. Each compile
-# of a training chunk takes 30-90 s on a GPU host, so the stages take two calls of ~8 minutes:
-#   run(command="bash benchmarks/gpu_run.sh", carry=[".whl"], timeout_s=600)                       # throughput, peers
-#   run(command="STAGES='envs seeds' bash benchmarks/gpu_run.sh", carry=[".whl"], timeout_s=600)   # scaling + plot
-# Optional environment: BUDGET_S (default 480 s of stages), STAGES (default "throughput peers"; the
-# names: throughput peers envs seeds e2e). A stage whose estimate no longer fits is skipped and said
-# so. "e2e" is the hopper arc_gail 1M-step, 5-seed run through the CLI; it needs a call of its own.
-# It asks for 420 s of the budget (E2E_NEED_S lowers that: a shorter run stops at its time budget
-# and reports the env steps it reached).
-#
-# Outputs, all under $OUT (at most 8 files come back): throughput_gpu.json, peers_gpu.json,
-# scaling_envs_gpu.json, scaling_seeds_gpu.json, scaling.png, log.txt, summary.txt; the e2e stage (a call
-# of its own) adds e2e_results.json, e2e_metrics.jsonl and e2e_table.md.
+# The GPU benchmarks as stages, each writing its JSON under $OUT as soon as it finishes, so a command
+# cut short keeps what it measured. On the device machine (one H100 or H200, jax CUDA preinstalled),
+# from the repo root, wheels in .whl/ (and, for the `before` learner figures, an earlier checkout of
+# the library in .base/):
+#   run(command="STAGES='learner e2e' bash benchmarks/gpu_run.sh", carry=[".whl", ".base"], timeout_s=600)
+#   run(command="STAGES=table bash benchmarks/gpu_run.sh", carry=[".whl"], timeout_s=600)
+# Optional environment: BUDGET_S (default 540 s of stages), STAGES (names below). A stage whose
+# estimate no longer fits is skipped and said so.
+#   learner   benchmarks/learner.py: us per critic step, gail and arc_gail, 1 and 5 seeds, the critic
+#             and loop unroll variants (and the earlier tree's, from .base/, when present); the fastest
+#             arc_gail variant at 5 seeds is written to $OUT/unroll.txt and used by the later stages
+#   e2e       hopper arc_gail, 1M env steps, 5 seeds, through the CLI (results.json, metrics.jsonl)
+#   table     benchmarks/table.py: hopper's seven algorithms x 5 seeds at 1M, learner-sharing pairs vmapped
+#   walker    walker2d arc_gail, 5M env steps, 5 seeds, through the CLI
+#   physics   benchmarks/physics.py speed only (acting, zero actions), the four tasks, 128 and 1024 envs
+#   throughput peers seeds envs   the earlier throughput, peers and scaling benchmarks
 set -u
 START=$(date +%s)
-BUDGET=${BUDGET_S:-480}
-STAGES=${STAGES:-"throughput peers"}
+BUDGET=${BUDGET_S:-540}
+STAGES=${STAGES:-"learner e2e"}
 OUT=${OUT:-/tmp/bench_out}
 mkdir -p "$OUT"
 LOG="$OUT/log.txt"
@@ -52,6 +52,37 @@ stage() {
 }
 
 R="$OUT"
+UNROLL="critic_unroll=1 loop_unroll=1"
+if [ -d .base ]; then
+  stage learner 120 env PYTHONPATH="/tmp/site:$PWD/.base" python3 benchmarks/learner.py --label before --env hopper \
+    --algos gail arc_gail --seeds 1 5 --out "$R/learner_before_gpu.json"
+fi
+stage learner 60 python3 benchmarks/learner.py --env hopper --algos gail --seeds 1 5 --out "$R/learner_gail_gpu.json"
+stage learner 90 python3 benchmarks/learner.py --env hopper --algos arc_gail --seeds 1 5 --critic-unroll 1 10 \
+  --out "$R/learner_gpu.json"
+stage learner 40 python3 benchmarks/learner.py --env hopper --algos arc_gail --seeds 5 --critic-unroll 10 \
+  --loop-unroll 4 --out "$R/learner_loop_gpu.json"
+if [ -f "$R/learner_gpu.json" ]; then
+  UNROLL=$(python3 -c "
+import json, os; files = ['$R/learner_gpu.json', '$R/learner_loop_gpu.json']
+rows = [r for f in files if os.path.exists(f) for r in json.load(open(f))['results'] if r['seeds'] == 5]
+best = min(rows, key=lambda r: r['call_s']); print(f\"critic_unroll={best['critic_unroll']} loop_unroll={best['loop_unroll']}\")")
+  echo "$UNROLL" > "$R/unroll.txt"
+  echo "fastest arc_gail learner at 5 seeds: $UNROLL" | tee -a "$LOG"
+fi
+# shellcheck disable=SC2086
+stage e2e 200 python3 -m experiments.run env=hopper algo=arc_gail seeds=5 total_steps=1000000 run_dir=runs/gpu/e2e \
+  progress=false tensorboard=false $UNROLL time_budget_s=$(( BUDGET - ($(date +%s) - START) - 30 ))
+for f in results.json metrics.jsonl; do cp runs/gpu/e2e/$f "$R/e2e_$f" 2>/dev/null; done
+# shellcheck disable=SC2086
+stage table 480 python3 benchmarks/table.py --env hopper --seeds 5 --set total_steps=1000000 $UNROLL \
+  --out "$R/table_hopper_gpu.json"
+# shellcheck disable=SC2086
+stage walker 500 python3 -m experiments.run env=walker2d algo=arc_gail seeds=5 total_steps=5000000 \
+  run_dir=runs/gpu/walker progress=false tensorboard=false $UNROLL time_budget_s=$(( BUDGET - ($(date +%s) - START) - 30 ))
+for f in results.json metrics.jsonl; do cp runs/gpu/walker/$f "$R/walker_$f" 2>/dev/null; done
+stage physics 240 python3 -m benchmarks.physics --skip-fidelity --settings brax env --num-envs 128 1024 \
+  --out "$R/physics_gpu.json"
 stage throughput 240 python3 -m benchmarks.throughput --env hopper --num-envs 128 --iterations 2 --repeats 3 \
   --act-for sac sarc --out "$R/throughput_gpu.json"
 stage peers 150 python3 -m benchmarks.peers --env hopper --num-envs 128 --updates 8 --steps 40960 --repeats 3 \
@@ -59,14 +90,6 @@ stage peers 150 python3 -m benchmarks.peers --env hopper --num-envs 128 --update
 stage seeds 150 python3 -m benchmarks.scaling --sweep seeds --num-envs 128 --seeds 1 8 32 \
   --out "$R/scaling_seeds_gpu.json"
 stage envs 200 python3 -m benchmarks.scaling --sweep envs --num-envs 1 16 256 4096 --out "$R/scaling_envs_gpu.json"
-# The end-to-end figure: hopper arc_gail, 1M env steps, 5 seeds, through the CLI: the README's hopper
-# command at its defaults (the figure in RESULTS.md was measured with the earlier batch-norm discriminator,
-# disc_bn=batch disc_hidden=[128,128]; the default is now the reference's Mujoco one, one block, no batch norm).
-if [ -f experiments/run.py ]; then
-  stage e2e "${E2E_NEED_S:-420}" python3 -m experiments.run env=hopper algo=arc_gail seeds=5 total_steps=1000000 run_dir=runs/gpu/e2e \
-    time_budget_s=$(( BUDGET - ($(date +%s) - START) - 60 )) eval_every=100000 progress=false tensorboard=false
-  for f in results.json metrics.jsonl table.md curves.png; do cp runs/gpu/e2e/$f "$R/e2e_$f" 2>/dev/null; done
-fi
 
 ls "$R"/scaling_*_gpu.json >/dev/null 2>&1 && python3 -m benchmarks.plot "$R"/scaling_*_gpu.json --out "$R/scaling.png" \
   2>&1 | tee -a "$LOG"

@@ -6,12 +6,13 @@
 
 What is timed (after compilation, `block_until_ready` on the output state, median of `--repeats`):
 
-- `train`: one `Trainer.chunk(state, iterations, 'train')`, i.e. the whole loop: `train_every` env
-  steps over `num_envs` envs, then `loops` x {1 disc step (AIL), 1 agent step}; an agent step is
+- `train`: one `Trainer.chunk` of `iterations` training iterations, i.e. the whole loop: `train_every`
+  env steps over `num_envs` envs, then `loops` x {1 disc step (AIL), 1 agent step}; an agent step is
   `critic_steps` critic steps + 1 actor step. Its env steps/s and gradient steps/s are the loop's.
-- `act` (optional): the same chunk length in 'warmup' mode with the policy acting (no learning). It
-  gives the acting-only env steps/s, and `train - act` the time spent learning, from which the cost
-  per critic step is derived (the figure the SARC-vs-SAC goal is about).
+- `act` (optional): chunks of the same length in the warm-up (`min_steps` raised to cover them), the
+  policy acting and nothing learnt. It gives the acting-only env steps/s, and `train - act` the time
+  spent learning, from which the cost per critic step is derived. Warm-up and training are the same
+  compiled program (`arc_jax.schedule`), so one compile serves both.
 
 Compile time is the first call's wall-clock minus the median steady-state call, reported apart.
 Each algorithm gets the paper's settings of its family (SPEC section 4): SARC-based ones tanh, lr 1e-4,
@@ -187,17 +188,15 @@ def state_bytes(tree) -> int:
 
 
 # -- timing ------------------------------------------------------------------------------------
-def _timed(fn, state, repeats: int):
-    """First call (compile + run) then `repeats` timed calls; returns (state, first_s, [steady_s])."""
-    t = time.perf_counter()
-    state = jax.block_until_ready(fn(state)[0])
-    first = time.perf_counter() - t
+def _timed(fn, state, starts: Sequence[int]):
+    """fn(state, first) at each of `starts`: the first call compiles (if needed) and runs, the rest
+    are timed; returns (state, first_s, [steady_s])."""
     times = []
-    for _ in range(repeats):
+    for first_iteration in starts:
         t = time.perf_counter()
-        state = jax.block_until_ready(fn(state)[0])
+        state = jax.block_until_ready(fn(state, first_iteration)[0])
         times.append(time.perf_counter() - t)
-    return state, first, times
+    return state, times[0], times[1:]
 
 
 def measure(
@@ -214,7 +213,18 @@ def measure(
     algo = get_algorithm(cfg.algo)
     if algo.imitation and demos is None:
         demos = synthetic_demos(spec)
+    # Chunks of `iterations`; with `act`, the first repeats + 1 of them are warm-up (acting only).
+    warm_chunks = repeats + 1 if act else 0
+    per_chunk = iterations * cfg.train_every
+    cfg = cfg.replace(
+        min_steps=max(cfg.train_every, warm_chunks * per_chunk),
+        eval_every=per_chunk,
+        total_steps=(warm_chunks + repeats + 2) * per_chunk,
+        replay_size=max(cfg.replay_size, warm_chunks * per_chunk),
+    )
     trainer = Trainer(spec, cfg, demos)
+    chunk = lambda s, first: trainer.chunk(s, first, first + iterations)
+    starts = [k * iterations for k in range(warm_chunks + repeats + 2)]
     t = time.perf_counter()
     state = jax.block_until_ready(trainer.init(list(range(seeds))))
     init_s = time.perf_counter() - t
@@ -226,17 +236,16 @@ def measure(
     disc_steps = agent_steps if trainer.disc is not None else 0
 
     if act:  # acting only; it also fills the buffer (a training chunk fills its own otherwise)
-        state, first, times = _timed(lambda s: trainer.chunk(s, iterations, "warmup"), state, repeats)
+        state, first, times = _timed(chunk, state, starts[:warm_chunks])
         t_act = statistics.median(times)
         result.update(act_s=t_act, act_compile_s=max(0.0, first - t_act), act_env_steps_per_s=env_steps / t_act)
-    state = jax.block_until_ready(trainer.pretrain_disc(state)[0])
-
-    state, first, times = _timed(lambda s: trainer.chunk(s, iterations, "train"), state, repeats)
+    # The first training chunk also runs the discriminator's pre-training: it is not timed.
+    state, first, times = _timed(chunk, state, starts[warm_chunks:-1])
     t_train = statistics.median(times)
     result.update(
         train_s=t_train,
         train_s_all=times,
-        compile_s=max(0.0, first - t_train),
+        compile_s=trainer.compile_s,  # XLA compilation of the chunk (and init), measured apart
         env_steps_per_s=env_steps / t_train,
         env_steps_per_s_all_seeds=seeds * env_steps / t_train,
         agent_steps_per_s=agent_steps / t_train,
@@ -257,7 +266,8 @@ def measure(
             us_per_critic_step=1e6 * t_learn / critic_updates,
         )
     result["state_bytes"] = state_bytes(state)
-    result["finite"] = bool(np.all(jax.device_get(trainer.chunk(state, iterations, "train")[1]["finite"])))
+    result["finite"] = bool(np.all(jax.device_get(chunk(state, starts[-1])[1]["finite"])))
+    result["programs"] = trainer.programs
     result["trace_count"] = trainer.trace_count
     result["memory"] = peak_memory()
     result["config"] = cfg.to_dict()

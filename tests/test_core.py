@@ -132,8 +132,9 @@ def test_actor_update_uses_reward_only_when_it_differentiates_it(critic, uses_re
     obs = jnp.linspace(0.0, 1.0, 16)[:, None]
     batch = _probe_batch(obs, jnp.zeros(16), jnp.zeros(16), obs)
     key = jax.random.PRNGKey(2)
-    # Two rewards that agree at the stored pairs (action 0) but have different action gradients.
-    other_reward = lambda o, a: driving1d.reward_fn(o, jnp.zeros_like(a)) + 50.0 * a[:, 0]
+    # Two rewards that agree at the stored pairs but have different action gradients.
+    stored = batch.action
+    other_reward = lambda o, a: driving1d.reward_fn(o, stored) + 50.0 * (a - stored)[:, 0]
     after_true = agent.update(state, batch, driving1d.reward_fn, key)[0].actor_params
     after_other = agent.update(state, batch, other_reward, key)[0].actor_params
     pairs = zip(jax.tree.leaves(after_true), jax.tree.leaves(after_other), strict=True)

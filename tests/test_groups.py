@@ -22,6 +22,15 @@ def test_learner_groups_pair_the_reward_variants_only():
     assert learner_groups([TrainConfig("gail"), TrainConfig("f_max_rkl", alpha=0.3)]) == [[0], [1]]
 
 
+def _flat(tree, rows) -> np.ndarray:
+    """Every float leaf's `rows` members, flattened into one vector."""
+    return np.concatenate([np.asarray(x)[rows].ravel() for x in jax.tree.leaves(tree) if np.asarray(x).dtype.kind == "f"])
+
+
+def _mean_gap(x, y) -> float:
+    return float(np.mean(np.abs(x - y)))
+
+
 def _run(trainer, state, key):
     returns = []
     for first, stop in trainer.schedule.chunks(0):
@@ -44,10 +53,9 @@ def test_a_pair_vmapped_together_equals_the_two_run_apart(driving_spec, toy_demo
             alone_state, alone_returns = _run(alone, alone.init(seeds), key)
             rows = slice(2 * j, 2 * j + 2)
             np.testing.assert_allclose(both[rows], alone_returns, rtol=1e-4, atol=1e-4, err_msg=str(algos))
-            # Adam's first steps are about lr (1e-3) x sign(grad): round-off in a near-zero gradient can
-            # move a weight by a fraction of that, hence the absolute tolerance.
-            for x, y in zip(jax.tree.leaves(state.agent), jax.tree.leaves(alone_state.agent), strict=True):
-                np.testing.assert_allclose(np.asarray(x)[rows], np.asarray(y), rtol=1e-4, atol=5e-4)
+            # Adam's first steps are about lr (1e-3) x sign(grad): round-off in a near-zero gradient moves
+            # a few weights by a fraction of lr, so the weights are compared by their mean difference;
+            # a member trained on the other reward differs in most weights (checked below).
+            assert _mean_gap(_flat(state.agent, rows), _flat(alone_state.agent, slice(0, 2))) < 2e-5, algos
         # The two members of each seed really learnt from different rewards.
-        critic = jax.tree.leaves(state.agent.critic_params)[0]
-        assert not np.allclose(np.asarray(critic)[0], np.asarray(critic)[2], atol=1e-4), algos
+        assert _mean_gap(_flat(state.agent, slice(0, 2)), _flat(state.agent, slice(2, 4))) > 1e-4, algos
