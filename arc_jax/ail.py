@@ -4,7 +4,11 @@ The discriminator sees x = [normalised obs, action] and outputs a logit l, clipp
 (`logit_clip`, the SPEC's and the reference's 10) in its loss and in the reward; D = sigmoid(l).
 Beyond the clip the reward is flat in the action: such pairs give the ARC actor no reward
 gradient. Expert pairs are labelled 1, policy (replay) pairs 0. The two-sided gradient
-penalty 4.0 * mean (||grad_x l(x_hat)|| - 1)^2 is taken on random interpolates x_hat.
+penalty 4.0 * mean (||grad_x l(x_hat)|| - 1)^2 is taken on random interpolates x_hat, of the raw
+logit (`gp_logit="raw"`) or of the clipped one (`"clipped"`, the reference's: its discriminator
+clamps inside `forward`, baselines/discrim.py:110-111, and the penalty differentiates that output,
+baselines/adv_smm.py:394-401). With the clipped logit an interpolate beyond the clip has a zero
+input gradient: its penalty term is the constant (0 - 1)^2 = 1, with no gradient in the parameters.
 
 Rewards from the logit (times `reward_scale`):
 
@@ -34,6 +38,7 @@ REWARD_TRANSFORMS: dict[str, Callable[[jax.Array], jax.Array]] = {
     "airl": lambda logit: logit,
 }
 BN_MODES = ("batch", "running", "none")  # "none": a discriminator without batch norm
+GP_LOGITS = ("raw", "clipped")  # the logit the gradient penalty differentiates
 
 
 def reward_from_logit(
@@ -64,9 +69,12 @@ class Discriminator:
         gp_weight: float = 4.0,
         bn_mode: str = "running",
         logit_clip: float = LOGIT_CLIP,
+        gp_logit: str = "raw",
     ):
         if bn_mode not in BN_MODES:
             raise ValueError(f"unknown disc batch-norm mode '{bn_mode}'; choose one of {BN_MODES}")
+        if gp_logit not in GP_LOGITS:
+            raise ValueError(f"unknown gp_logit '{gp_logit}'; choose one of {GP_LOGITS}")
         if not logit_clip > 0:
             raise ValueError(f"logit_clip must be positive, got {logit_clip}")
         self.net = net
@@ -74,6 +82,7 @@ class Discriminator:
         self.opt = optax.adam(lr, b1=beta1)
         self.gp_weight = gp_weight
         self.bn_mode = bn_mode
+        self.gp_logit = gp_logit
 
     def init(self, key: jax.Array, input_size: int) -> DiscState:
         variables = self.net.init(key, jnp.zeros((2, input_size)), train=False)
@@ -124,7 +133,10 @@ class Discriminator:
         x_hat = eps * expert_x + (1.0 - eps) * policy_x
 
         def summed_logit(xh):
-            return jnp.sum(self.logits(params, batch_stats, xh, train=True)[0])
+            logit = self.logits(params, batch_stats, xh, train=True)[0]
+            if self.gp_logit == "clipped":
+                logit = jnp.clip(logit, -self.logit_clip, self.logit_clip)
+            return jnp.sum(logit)
 
         grad = jax.grad(summed_logit)(x_hat)
         grad_norm = jnp.sqrt(jnp.sum(jnp.square(grad), axis=-1) + 1e-12)

@@ -8,7 +8,14 @@ import json
 from dataclasses import dataclass
 
 # setting -> the default it was added with (see TrainConfig.hash)
-_ADDED_LATER = {"logit_clip": 10.0, "obs_std_floor": 0.0}
+_ADDED_LATER = {
+    "logit_clip": 10.0,
+    "obs_std_floor": 0.0,
+    "disc_blocks": None,
+    "disc_leaky_slope": 0.2,
+    "gp_logit": "raw",
+    "bc_style": "mean",
+}
 
 
 @dataclass(frozen=True)
@@ -23,7 +30,9 @@ class TrainConfig:
     min_steps: int = 100
     replay_size: int = 10_000
     batch_size: int = 256
-    random_warmup: bool = True  # uniform random actions until min_steps (SAC's start steps)
+    # until the buffer holds min_steps: True, uniform random actions (SAC's start steps; ours for AIL);
+    # False, the initial stochastic policy (the reference's AIL loop, baselines/adv_smm.py:196)
+    random_warmup: bool = True
     # agent
     hidden: tuple[int, ...] = (256, 256)
     activation: str = "relu"
@@ -36,11 +45,20 @@ class TrainConfig:
     polyak: float = 0.995
     critic_steps: int = 1
     # discriminator and reward
+    # The MLP's layer widths; for the ResNet, disc_hidden[0] is its width and disc_blocks its number
+    # of residual blocks (None: one per disc_hidden entry, so (128, 128) is two blocks of 128). The
+    # reference's `num_layer_blocks: N` is N - 1 blocks (baselines/discrim.py:95): its configs' 2 is one.
     disc_hidden: tuple[int, ...] = (128, 128)
+    disc_blocks: int | None = None
+    # negative slope of the ResNet's LeakyReLU (ours 0.2; the reference's is PyTorch's default 0.01)
+    disc_leaky_slope: float = 0.2
     disc_activation: str = "tanh"
     disc_lr: float = 3e-4
     disc_beta1: float = 0.0
     gp_weight: float = 4.0
+    # the logit the gradient penalty differentiates: "raw" (ours) or "clipped" to +-logit_clip (the
+    # reference's: its discriminator clamps in forward, so beyond the clip the input gradient is 0)
+    gp_logit: str = "raw"
     # "running": the agent's reward r(s, a~) uses the running batch-norm statistics of the
     # discriminator's (mixed expert + policy) training batches. "batch" is the reference's: the
     # statistics of the batch the reward is computed on, a batch of policy actions alone, which
@@ -61,8 +79,11 @@ class TrainConfig:
     # dimension (ant's torso height and orientation while it stands: std 0.026 and 0.002) otherwise
     # puts any other state hundreds of stds away, which saturates the discriminator
     obs_std_floor: float = 0.0
-    # behaviour cloning: total_steps counts gradient steps
+    # behaviour cloning: total_steps counts gradient steps. bc_style "mean" (ours): random batches,
+    # MSE of tanh(mean); "reference": in-order passes over the expert rows, squared error summed over
+    # action dims of a tanh'd policy sample (arc_jax/bc.py)
     bc_batch_size: int = 256
+    bc_style: str = "mean"
     # evaluation
     eval_every: int = 5_000
     eval_episodes: int = 20

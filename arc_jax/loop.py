@@ -26,6 +26,7 @@ import numpy as np
 import optax
 from flax import struct
 
+from arc_jax import bc
 from arc_jax import buffer as replay
 from arc_jax.ail import Discriminator, DiscState
 from arc_jax.algorithms import get_algorithm
@@ -111,13 +112,15 @@ class Trainer:
         if self.algo.discriminator is not None:
             self.disc = Discriminator(
                 make_discriminator(
-                    self.algo.discriminator, cfg.disc_hidden, cfg.disc_activation, batch_norm=cfg.disc_bn != "none"
+                    self.algo.discriminator, cfg.disc_hidden, cfg.disc_activation, batch_norm=cfg.disc_bn != "none",
+                    blocks=cfg.disc_blocks, leaky_slope=cfg.disc_leaky_slope,
                 ),
                 lr=cfg.disc_lr,
                 beta1=cfg.disc_beta1,
                 gp_weight=cfg.gp_weight,
                 bn_mode=cfg.disc_bn,
                 logit_clip=cfg.logit_clip,
+                gp_logit=cfg.gp_logit,
             )
         self.transform = cfg.reward_transform or self.algo.transform
         self._compiled: dict = {}
@@ -135,6 +138,7 @@ class Trainer:
         if cfg.obs_std_floor < 0:
             raise ConfigError(f"obs_std_floor must be >= 0 (0: no floor), got {cfg.obs_std_floor}")
         if algo.learner == "bc":
+            bc.check(cfg.bc_style, demos.transitions(cfg.expert_episodes)["obs"].shape[0], cfg.bc_batch_size)
             return
         if cfg.train_every % cfg.num_envs:
             raise ConfigError(f"train_every ({cfg.train_every}) must be a multiple of num_envs ({cfg.num_envs})")
@@ -303,11 +307,11 @@ class Trainer:
 
     def _bc_step(self, state: TrainState, key: jax.Array):
         agent = state.agent
-        rows = jax.random.randint(key, (self.cfg.bc_batch_size,), 0, self.expert_obs.shape[0])
+        rows = bc.batch_rows(self.cfg.bc_style, state.iterations, key, self.expert_obs.shape[0], self.cfg.bc_batch_size)
         obs, target = self.normalise(state, self.expert_obs[rows]), self.expert_actions[rows]
 
         def loss(params):
-            return jnp.mean(jnp.square(self.agent.act_deterministic(params, obs) - target))
+            return bc.loss(self.cfg.bc_style, self.agent.policy_fn, params, obs, target, key)
 
         value, grads = jax.value_and_grad(loss)(agent.actor_params)
         updates, opt_state = self.agent.actor_opt.update(grads, agent.actor_opt_state, agent.actor_params)

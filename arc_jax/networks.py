@@ -110,16 +110,21 @@ class MLPDiscriminator(nn.Module):
 
 
 class ResNetDiscriminator(nn.Module):
-    """ARC's discriminator: Linear(in, w), blocks h <- h + LeakyReLU(BatchNorm(Linear(h))), Linear(w, 1).
+    """ARC's discriminator: Linear(in, w), `blocks` times h <- h + LeakyReLU(BatchNorm(Linear(h))), Linear(w, 1).
 
     train=True normalises with the batch's own statistics (and updates the running ones when the
     `batch_stats` collection is mutable); train=False uses the running statistics. With
-    batch_norm=False the blocks are h <- h + LeakyReLU(Linear(h)) (the reference's Mujoco setting).
+    batch_norm=False the blocks are h <- h + LeakyReLU(Linear(h)).
+
+    The reference's `ResNetAIRLDisc(num_layer_blocks=N)` (baselines/discrim.py:92-102) builds N - 1
+    blocks: its configs' `num_layer_blocks: 2` is one block. Its LeakyReLU is PyTorch's default,
+    slope 0.01 (discrim.py:84, `nn.LeakyReLU()`).
     """
 
     width: int = 128
     blocks: int = 2
     batch_norm: bool = True
+    leaky_slope: float = 0.2
 
     @nn.compact
     def __call__(self, x: jax.Array, train: bool = True) -> jax.Array:
@@ -128,16 +133,36 @@ class ResNetDiscriminator(nn.Module):
             z = nn.Dense(self.width)(h)
             if self.batch_norm:
                 z = nn.BatchNorm(use_running_average=not train, momentum=0.9, epsilon=1e-5)(z)
-            h = h + nn.leaky_relu(z, negative_slope=0.2)
+            h = h + nn.leaky_relu(z, negative_slope=self.leaky_slope)
         return nn.Dense(1)(h)[..., 0]
 
 
 def make_discriminator(
-    kind: str, hidden: Sequence[int] = (128, 128), act: str = "tanh", batch_norm: bool = True
+    kind: str,
+    hidden: Sequence[int] = (128, 128),
+    act: str = "tanh",
+    batch_norm: bool = True,
+    blocks: int | None = None,
+    leaky_slope: float = 0.2,
 ) -> nn.Module:
-    """`batch_norm` concerns the ResNet only (the MLP has none)."""
+    """`batch_norm`, `blocks` and `leaky_slope` concern the ResNet only (the MLP has none of them).
+
+    The ResNet's width is hidden[0]; its number of residual blocks is `blocks`, or len(hidden) when
+    None (one block per entry: hidden=(128, 128) is two blocks of 128).
+    """
     if kind == "mlp":
         return MLPDiscriminator(tuple(hidden), act)
     if kind == "resnet":
-        return ResNetDiscriminator(width=int(hidden[0]), blocks=len(hidden), batch_norm=batch_norm)
+        if not hidden:
+            raise ValueError("the ResNet discriminator needs a width: disc_hidden must have an entry, e.g. [128]")
+        n_blocks = len(hidden) if blocks is None else blocks
+        if isinstance(n_blocks, bool) or not isinstance(n_blocks, int) or n_blocks < 0:
+            raise ValueError(
+                f"disc_blocks must be an integer >= 0 or null (one block per disc_hidden entry), got {blocks!r}"
+            )
+        if isinstance(leaky_slope, bool) or not isinstance(leaky_slope, (int, float)) or not 0.0 <= leaky_slope < 1.0:
+            raise ValueError(f"disc_leaky_slope must be a number in [0, 1), got {leaky_slope!r}")
+        return ResNetDiscriminator(
+            width=int(hidden[0]), blocks=n_blocks, batch_norm=batch_norm, leaky_slope=float(leaky_slope)
+        )
     raise ValueError(f"unknown discriminator '{kind}'; choose 'mlp' or 'resnet'")
