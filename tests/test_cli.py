@@ -372,12 +372,21 @@ def test_default_configs_are_the_specs_settings(env):
         assert cfg.total_steps == SPEC_TOTAL_STEPS[env] and cfg.expert_episodes == (1 if mujoco else 64)
         assert (cfg.batch_size, cfg.gamma, cfg.polyak, cfg.learn_alpha) == (256, 0.99, 0.995, False)
         assert cfg.normalise_obs == mujoco, (env, algo)  # the expert normaliser is for the Mujoco tasks
-        # The ResNet discriminator: on the Mujoco tasks the reference's (one residual block, no batch
-        # norm); on Fetch two blocks with running statistics, as measured there (docs/RESULTS.md).
+        # The ResNet discriminator: on the Mujoco tasks the reference's one residual block of 128 with its
+        # slope 0.01, without its batch norm (ours, measured: the env files' comment); on Fetch today's two
+        # blocks, slope 0.2, running statistics, as the Fetch tables ran (docs/RESULTS.md).
         if family == "standard":
             assert (cfg.disc_hidden, cfg.disc_bn) == ((128, 128), "running"), (env, algo)
         else:
-            expected = ((128,), "none") if mujoco else ((128, 128), "running")
-            assert (cfg.disc_hidden, cfg.disc_bn) == expected, (env, algo)
+            expected = ((128,), 1, "none", 0.01) if mujoco else ((128, 128), None, "running", 0.2)
+            assert (cfg.disc_hidden, cfg.disc_blocks, cfg.disc_bn, cfg.disc_leaky_slope) == expected, (env, algo)
+        # The reference's penalty on the clipped logit and policy warm-up on Mujoco; ours on Fetch.
+        assert (cfg.gp_logit, cfg.random_warmup) == (("clipped", False) if mujoco else ("raw", True)), (env, algo)
         if mujoco:
             assert cfg.episode_length == 1000
+    bc = run_cli.compose([f"env={env}", "algo=bc"]).config
+    # BC: the reference's on Mujoco (in-order batches of a sampled action, raw observations, 100 passes of
+    # 3 batches over the one demo), ours on Fetch.
+    expected = ("reference", False, 300, 1, 256, 1e-3) if mujoco else ("mean", False, 10_000, 64, 256, 1e-3)
+    assert (bc.bc_style, bc.normalise_obs, bc.total_steps, bc.expert_episodes, bc.bc_batch_size, bc.actor_lr) == (
+        expected), env

@@ -8,5 +8,15 @@ min_steps: 100
 replay_size: 10000
 total_steps: 25000
 expert_episodes: 64
-normalise_obs: false      # SPEC section 4 normalises observations by the expert's mean/std on the Mujoco tasks only
+normalise_obs: false      # the reference's (arc_ail_robot.yml adv_irl.normalize: false); SPEC section 4 normalises on the Mujoco tasks only
 eval_every: 2500
+# The reference code's choices that the Fetch tables were measured without, pinned here as they
+# ran, each labelled as ours or the reference's (Ankur-Deka/Actor-Residual-Critic, HEAD; its Fetch
+# configs are configs/samples/agents/arc_ail_robot.yml and standard_ail_robot.yml):
+random_warmup: true       # ours: uniform random actions until min_steps; the reference acts with the policy (baselines/adv_smm.py:196)
+disc_hidden: [128, 128]   # the reference's: width 128 (hid_dim); the MLP discriminator's two layers of 128
+disc_blocks: null         # ours: one residual block per disc_hidden entry, two; the reference's num_layer_blocks: 2 builds one (baselines/discrim.py:95)
+disc_leaky_slope: 0.2     # ours; the reference's LeakyReLU is PyTorch's default slope, 0.01
+gp_logit: raw             # ours; the reference's penalty differentiates the clipped logit (clamp in discrim.py:110-111)
+disc_bn: running          # ours, measured better than the reference's batch mode (docs/RESULTS.md, "FetchPush, 25k env steps, three seeds: the discriminator's batch norm")
+bc_style: mean            # ours (the Fetch tables have no BC row)

@@ -10,8 +10,26 @@ replay_size: 200000
 total_steps: 1000000
 expert_episodes: 1
 eval_every: 50000
-# The reference's Mujoco discriminator for the ResNet families (its configs' adv_irl.disc: one
-# residual block of 128, no batch norm; docs/RESULTS.md, "The reference's Mujoco discriminator").
+# The reference code's Mujoco choices (Ankur-Deka/Actor-Residual-Critic, HEAD, configs/samples/agents/
+# arc_ail.yml, arc_ail_halfcheetah.yml, standard_ail*.yml; each setting labelled where it lives there),
+# except one that is ours because docs/RESULTS.md measured it better:
+# - disc_bn: none is OURS. The reference's Mujoco ARC discriminator has batch norm (adv_irl.disc use_bn: true,
+#   arc_ail.yml:96, set by its commit "use_bn config corrected") in training mode everywhere ("batch").
+#   With batch norm ("batch", two blocks, slope 0.2) ARC-GAIL on hopper reached the expert and then learned to
+#   fall by 1M env steps, 5 seeds (docs/RESULTS.md, "Hopper, the paper's 1M env steps, 5 seeds, on a GPU");
+#   without it (one block, slope 0.2) five seeds reach the expert and hold to 1M (docs/RESULTS.md, "Hopper
+#   ARC-GAIL at 1M env steps with today's default"). The reference's one-block "batch" discriminator itself
+#   has not been run: to run it, disc_bn=batch.
+# - disc_hidden [128] + disc_blocks 1: the reference's hid_dim 128, num_layer_blocks: 2 = one residual block
+#   (baselines/discrim.py:92-102).
+# - disc_leaky_slope 0.01: the reference's (nn.LeakyReLU() default, discrim.py:84).
+# - gp_logit clipped: the reference's (the penalty differentiates the clamped output, discrim.py:110-111,
+#   adv_smm.py:394-401), for every discriminator (its MLPDisc clamps too, discrim.py:60-61).
+# - random_warmup false: the reference's AIL loop acts with the policy from the first step (adv_smm.py:196).
+# - BC: the reference's mse_bc (arc_jax/bc.py): in-order batches, a sampled action, raw observations
+#   (baselines/bc.py:133), 100 passes over one demo: 1000 rows // 256 = 3 batches a pass, 300 gradient steps.
 family_overrides:
-  arc: {disc_bn: none, disc_hidden: [128]}
-  naive: {disc_bn: none, disc_hidden: [128]}
+  arc: {disc_bn: none, disc_hidden: [128], disc_blocks: 1, disc_leaky_slope: 0.01, gp_logit: clipped, random_warmup: false}
+  standard: {gp_logit: clipped, random_warmup: false}
+  naive: {disc_bn: none, disc_hidden: [128], disc_blocks: 1, disc_leaky_slope: 0.01, gp_logit: clipped, random_warmup: false}
+  bc: {bc_style: reference, normalise_obs: false, total_steps: 300, eval_every: 30}
