@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from arc_jax import losses
+from arc_jax import bc, losses
 from arc_jax.networks import Actor, TwinCritic, deterministic_action, squashed_sample
 from arc_jax.types import Transition
 
@@ -194,14 +194,17 @@ class Agent:
             raise ValueError(f"critic '{self.config.critic}' needs a differentiable reward_fn")
         return batch, reward_fn
 
-    def bc_update(self, state: AgentState, obs: jax.Array, target_action: jax.Array) -> tuple[AgentState, dict]:
-        """Behaviour cloning's step: Adam on mean (tanh(mean(obs)) - target_action)^2 over the actor.
+    def bc_update(
+        self, state: AgentState, obs: jax.Array, target_action: jax.Array, key: jax.Array, style: str = "mean"
+    ) -> tuple[AgentState, dict]:
+        """Behaviour cloning's step: the actor's Adam (`actor_lr`) on `arc_jax.bc.loss` of `style`.
 
-        obs: normalised [B, o]; target_action: the expert's [B, a]; the actor's Adam at `actor_lr`.
+        obs: normalised [B, o]; target_action: the expert's [B, a]; key: the sampled action's
+        noise (style 'reference').
         """
 
         def loss(params):
-            return jnp.mean(jnp.square(self.act_deterministic(params, obs) - target_action))
+            return bc.loss(style, self.policy_fn, params, obs, target_action, key)
 
         value, grads = jax.value_and_grad(loss)(state.actor_params)
         updates, opt_state = self.actor_opt.update(grads, state.actor_opt_state, state.actor_params)

@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from arc_jax import bc
 from arc_jax import buffer as replay
 from arc_jax.ail import Discriminator, DiscState
 from arc_jax.algorithms import get_algorithm
@@ -96,10 +97,13 @@ def agent_config(cfg: TrainConfig, obs_size: int, action_size: int, critic: str)
 
 def discriminator(cfg: TrainConfig, kind: str) -> Discriminator:
     """The discriminator of `kind` ('mlp' | 'resnet') with the run's settings."""
-    net = make_discriminator(kind, cfg.disc_hidden, cfg.disc_activation, batch_norm=cfg.disc_bn != "none")
+    net = make_discriminator(
+        kind, cfg.disc_hidden, cfg.disc_activation, batch_norm=cfg.disc_bn != "none", blocks=cfg.disc_blocks,
+        leaky_slope=cfg.disc_leaky_slope,
+    )
     return Discriminator(
         net, lr=cfg.disc_lr, beta1=cfg.disc_beta1, gp_weight=cfg.gp_weight, bn_mode=cfg.disc_bn,
-        logit_clip=cfg.logit_clip,
+        logit_clip=cfg.logit_clip, gp_logit=cfg.gp_logit,
     )
 
 
@@ -151,6 +155,7 @@ class Trainer:
         if cfg.obs_std_floor < 0:
             raise ConfigError(f"obs_std_floor must be >= 0 (0: no floor), got {cfg.obs_std_floor}")
         if algo.learner == "bc":
+            bc.check(cfg.bc_style, demos.transitions(cfg.expert_episodes)["obs"].shape[0], cfg.bc_batch_size)
             return
         if cfg.train_every % cfg.num_envs:
             raise ConfigError(f"train_every ({cfg.train_every}) must be a multiple of num_envs ({cfg.num_envs})")
@@ -324,9 +329,9 @@ class Trainer:
 
     def _bc_step(self, state: TrainState):
         rng, key = jax.random.split(state.rng)
-        rows = jax.random.randint(key, (self.cfg.bc_batch_size,), 0, self.expert_obs.shape[0])
+        rows = bc.batch_rows(self.cfg.bc_style, state.iterations, key, self.expert_obs.shape[0], self.cfg.bc_batch_size)
         obs = self.normalise(state, self.expert_obs[rows])
-        agent, metrics = self.agent.bc_update(state.agent, obs, self.expert_actions[rows])
+        agent, metrics = self.agent.bc_update(state.agent, obs, self.expert_actions[rows], key, self.cfg.bc_style)
         return state.replace(agent=agent, rng=rng), metrics
 
     # -- one iteration and one chunk ----------------------------------------------------------

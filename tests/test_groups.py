@@ -24,7 +24,8 @@ def test_learner_groups_pair_the_reward_variants_only():
 
 def _flat(tree, rows) -> np.ndarray:
     """Every float leaf's `rows` members, flattened into one vector."""
-    return np.concatenate([np.asarray(x)[rows].ravel() for x in jax.tree.leaves(tree) if np.asarray(x).dtype.kind == "f"])
+    leaves = [np.asarray(x) for x in jax.tree.leaves(tree)]
+    return np.concatenate([x[rows].ravel() for x in leaves if x.dtype.kind == "f"])
 
 
 def _mean_gap(x, y) -> float:
