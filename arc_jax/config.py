@@ -69,12 +69,12 @@ class TrainConfig:
     # discriminator's (mixed expert + policy) training batches. "batch" is the reference's: the
     # statistics of the batch the reward is computed on, a batch of policy actions alone, which
     # normalises away what every policy sample shares; measured to lose the reward's signal
-    # (docs/RESULTS.md, `experiments.reward_probe`). "none": the ResNet has no batch norm, as in
+    # (docs/RESULTS.md, `experiments.analyses.reward_probe`). "none": the ResNet has no batch norm, as in
     # the reference's Mujoco configs (its Fetch configs use batch norm).
     disc_bn: str = "running"
     disc_pretrain_steps: int = 100
     # |logit| bound in the discriminator's loss and the reward (SPEC: 10); beyond it the reward is
-    # flat in the action (experiments.reward_probe reports the share of policy pairs there)
+    # flat in the action (experiments.analyses.reward_probe reports the share of policy pairs there)
     logit_clip: float = 10.0
     reward_transform: str | None = None  # None: the algorithm's
     reward_scale: float = 1.0
