@@ -5,7 +5,15 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
+
+
+class ConfigError(ValueError):
+    """A setting, or a combination of env, algorithm and settings, that cannot run."""
+
 
 # setting -> the default it was added with (see TrainConfig.hash)
 _ADDED_LATER = {"logit_clip": 10.0, "obs_std_floor": 0.0}
@@ -86,6 +94,19 @@ class TrainConfig:
             out[k] = v
         return cls(**out)
 
+    def validate(self) -> None:
+        """Check every setting against its row of `CHECKS`, in the table's order.
+
+        Raises ConfigError with one line naming the setting, its value and the valid range.
+        """
+        missing = [f.name for f in dataclasses.fields(self) if f.name not in CHECKS]
+        if missing:
+            raise ConfigError(f"setting(s) {missing} have no range check: add a row to CHECKS in arc_jax/config.py")
+        for name, check in CHECKS.items():
+            value = getattr(self, name)
+            if not check.holds(value, self):
+                raise ConfigError(f"setting '{name}' = {value!r} is out of range; valid: {check.describe(self)}")
+
     def hash(self) -> str:
         """A short stable digest, stored in checkpoints and exports to tell configs apart.
 
@@ -95,3 +116,129 @@ class TrainConfig:
         d = {k: v for k, v in self.to_dict().items() if k not in _ADDED_LATER or v != _ADDED_LATER[k]}
         blob = json.dumps(d, sort_keys=True, default=str).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
+
+
+# -- the range of every setting ------------------------------------------------------------------
+@dataclass(frozen=True)
+class Check:
+    """The valid values of one setting: a predicate over (value, whole config), the range in words
+    (formatted with the config's fields, e.g. "{replay_size}"), and one invalid value (for the tests)."""
+
+    ok: Callable[[Any, TrainConfig], bool]
+    valid: str | Callable[[], str]
+    bad: Any
+
+    def holds(self, value: Any, cfg: TrainConfig) -> bool:
+        try:
+            return bool(self.ok(value, cfg))
+        except Exception:  # a wrong type (a string where a number belongs), or another setting out of range
+            return False
+
+    def describe(self, cfg: TrainConfig) -> str:
+        text = self.valid() if callable(self.valid) else self.valid
+        return text.format(**cfg.to_dict())
+
+
+def _int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _num(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _at_least(lo: int) -> Check:
+    return Check(lambda v, c: _int(v) and v >= lo, f"an integer >= {lo}", lo - 1)
+
+
+def _up_to_replay_size(lo: int) -> Check:
+    valid = f"an integer in {lo} .. replay_size ({{replay_size}})"
+    return Check(lambda v, c: _int(v) and lo <= v <= c.replay_size, valid, lo - 1)
+
+
+def _positive(bad: float = 0.0) -> Check:
+    return Check(lambda v, c: _num(v) and v > 0, "a finite number > 0", bad)
+
+
+def _flag() -> Check:
+    return Check(lambda v, c: isinstance(v, bool), "true or false", "yes")
+
+
+def _sizes() -> Check:
+    return Check(lambda v, c: isinstance(v, tuple) and len(v) > 0 and all(_int(n) and n >= 1 for n in v),
+                 "a non-empty list of layer sizes >= 1, like [256,256]", ())
+
+
+def _choice(names: Callable[[], Any], what: str, optional: bool = False) -> Check:
+    """One of `names()` (imported when checked: the lists live beside the code that uses them)."""
+    none = " or null (the algorithm's)" if optional else ""
+    return Check(lambda v, c: (optional and v is None) or v in names(),
+                 lambda: f"{what}, one of {', '.join(names())}{none}", "nonsense")
+
+
+def _algorithms():
+    from arc_jax.algorithms import ALGORITHMS
+
+    return tuple(ALGORITHMS)
+
+
+def _activations():
+    from arc_jax.networks import ACTIVATIONS
+
+    return tuple(ACTIVATIONS)
+
+
+def _bn_modes():
+    from arc_jax.ail import BN_MODES
+
+    return BN_MODES
+
+
+def _transforms():
+    from arc_jax.ail import REWARD_TRANSFORMS
+
+    return tuple(REWARD_TRANSFORMS)
+
+
+# One row per TrainConfig field: a field added without a row fails TrainConfig.validate() and
+# tests/test_rundir.py. Rows are checked in this order, so a row may rely on the settings above it
+# (num_envs and replay_size come first: other rows are bounded by them).
+CHECKS: dict[str, Check] = {
+    "algo": _choice(_algorithms, "an algorithm"),
+    "num_envs": _at_least(1),
+    "replay_size": _at_least(1),
+    "total_steps": _at_least(1),
+    "episode_length": Check(lambda v, c: v is None or (_int(v) and v >= 1), "an integer >= 1, or null (the env's)", 0),
+    "train_every": Check(lambda v, c: _int(v) and v >= 1 and v % c.num_envs == 0 and v <= c.replay_size,
+                         "a multiple of num_envs ({num_envs}) in 1 .. replay_size ({replay_size})", 0),
+    "loops": _at_least(1),
+    "min_steps": _up_to_replay_size(0),
+    "batch_size": _up_to_replay_size(1),
+    "random_warmup": _flag(),
+    "hidden": _sizes(),
+    "activation": _choice(_activations, "an activation"),
+    "actor_lr": _positive(),
+    "critic_lr": _positive(),
+    "alpha": Check(lambda v, c: _num(v) and v >= 0, "a finite number >= 0", -1.0),
+    "learn_alpha": _flag(),
+    "target_entropy": Check(lambda v, c: v is None or _num(v), "a finite number, or null (-action_size)", float("nan")),
+    "gamma": Check(lambda v, c: _num(v) and 0 <= v < 1, "a number in [0, 1)", 1.5),
+    "polyak": Check(lambda v, c: _num(v) and 0 < v <= 1, "a number in (0, 1]", 0.0),
+    "critic_steps": _at_least(1),
+    "disc_hidden": _sizes(),
+    "disc_activation": _choice(_activations, "an activation"),
+    "disc_lr": _positive(),
+    "disc_beta1": Check(lambda v, c: _num(v) and 0 <= v < 1, "a number in [0, 1)", 1.0),
+    "gp_weight": Check(lambda v, c: _num(v) and v >= 0, "a finite number >= 0", -4.0),
+    "disc_bn": _choice(_bn_modes, "a batch-norm mode"),
+    "disc_pretrain_steps": _at_least(0),
+    "logit_clip": _positive(),
+    "reward_transform": _choice(_transforms, "a reward transform", optional=True),
+    "reward_scale": Check(lambda v, c: _num(v) and v != 0, "a finite number other than 0", 0.0),
+    "expert_episodes": _at_least(1),
+    "normalise_obs": _flag(),
+    "obs_std_floor": Check(lambda v, c: _num(v) and v >= 0, "a finite number >= 0 (0: no floor)", -1.0),
+    "bc_batch_size": _at_least(1),
+    "eval_every": _at_least(1),
+    "eval_episodes": _at_least(1),
+}

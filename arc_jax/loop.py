@@ -29,16 +29,12 @@ from flax import struct
 from arc_jax import buffer as replay
 from arc_jax.ail import Discriminator, DiscState
 from arc_jax.algorithms import get_algorithm
-from arc_jax.config import TrainConfig
+from arc_jax.config import ConfigError, TrainConfig
 from arc_jax.demos import Demos, normaliser
 from arc_jax.evaluate import rollout
 from arc_jax.learner import AgentConfig, AgentState, make_agent
 from arc_jax.networks import make_discriminator
 from arc_jax.types import Transition
-
-
-class ConfigError(ValueError):
-    """A combination of env, algorithm and settings that cannot run."""
 
 
 @struct.dataclass
@@ -125,6 +121,7 @@ class Trainer:
     # -- validation -------------------------------------------------------------------------
     def _validate(self, demos: Demos | None) -> None:
         cfg, algo, spec = self.cfg, self.algo, self.spec
+        cfg.validate()  # every setting's own range (arc_jax/config.py); below, what depends on env and demos
         if algo.reward_source == "env_fn" and spec.reward_fn is None:
             raise ConfigError(
                 f"algo '{algo.name}' needs a reward that is a differentiable function of (obs, action); "
@@ -132,16 +129,6 @@ class Trainer:
             )
         if algo.imitation and demos is None:
             raise ConfigError(f"algo '{algo.name}' learns from demonstrations: give a demo file")
-        if cfg.obs_std_floor < 0:
-            raise ConfigError(f"obs_std_floor must be >= 0 (0: no floor), got {cfg.obs_std_floor}")
-        if algo.learner == "bc":
-            return
-        if cfg.train_every % cfg.num_envs:
-            raise ConfigError(f"train_every ({cfg.train_every}) must be a multiple of num_envs ({cfg.num_envs})")
-        if cfg.min_steps > cfg.replay_size:
-            raise ConfigError(f"min_steps ({cfg.min_steps}) exceeds replay_size ({cfg.replay_size})")
-        if cfg.train_every > cfg.replay_size:
-            raise ConfigError(f"train_every ({cfg.train_every}) exceeds replay_size ({cfg.replay_size})")
 
     # -- schedule (host side, static) -----------------------------------------------------
     @property

@@ -243,7 +243,8 @@ def test_trainer_stores_time_limit_ends_as_not_done(driving_spec):
     # Short episodes so that both kinds of end happen in one warm-up chunk of random actions.
     num_envs, length, per_env = 8, 4, 25
     cfg = TrainConfig("sac", num_envs=num_envs, train_every=num_envs * per_env, min_steps=num_envs * per_env,
-                      episode_length=length, replay_size=num_envs * per_env, hidden=(8, 8))
+                      episode_length=length, replay_size=num_envs * per_env, batch_size=num_envs * per_env,
+                      hidden=(8, 8))
     trainer = Trainer(driving_spec, cfg)
     state, _ = trainer.chunk(trainer.init([0]), 1, "warmup")
     data = jax.device_get(state.buffer.data)
