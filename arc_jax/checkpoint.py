@@ -1,9 +1,15 @@
 """Checkpoints of the whole training state (orbax), written atomically, with a JSON sidecar.
 
 Layout under `run_dir/checkpoints/`: orbax step folders `<iteration>/` (orbax writes each into a
-temporary folder and renames it when complete, so a killed run never leaves a half checkpoint
-that looks whole), and `<iteration>/../meta-<iteration>.json` holding the config, its hash, the
-env, the seeds and the host-side history needed to resume (metrics so far).
+temporary folder and renames it when complete), and `meta-<iteration>.json` beside them, written
+after the folder: the host-side history needed to resume (metrics so far), the state's leaf paths,
+and the size and CRC-32 of every file in the step folder. A step counts as complete only once its
+sidecar exists, so a run killed while writing leaves at worst an incomplete step that is ignored.
+
+The newest `KEEP` complete checkpoints are kept. On restore, each file is checked against its
+recorded size and checksum before orbax reads it; a checkpoint that fails (a truncated, missing or
+changed file, an unreadable sidecar, a state of another shape) is reported in one line and the
+previous one is tried.
 
 The state saved is everything that changes: all parameters and target parameters, optimizer
 states, discriminator and its batch-norm statistics, the replay buffer, env states, rng,
@@ -13,8 +19,13 @@ normaliser and counters, for every seed.
 from __future__ import annotations
 
 import json
+import logging
 import os
+import shutil
+import sys
 import tempfile
+import zlib
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -22,15 +33,24 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 CHECKPOINT_DIR = "checkpoints"
+KEEP = 2  # complete checkpoints kept: the newest and the one before it, in case the newest is damaged
 
 
 class CheckpointError(ValueError):
     """A checkpoint that cannot be restored into the requested run."""
 
 
-def _manager(run_dir: str, max_to_keep: int = 2) -> ocp.CheckpointManager:
-    directory = os.path.abspath(os.path.join(run_dir, CHECKPOINT_DIR))
-    options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True, enable_async_checkpointing=False)
+def _folder(run_dir: str) -> str:
+    return os.path.join(run_dir, CHECKPOINT_DIR)
+
+
+def _meta_path(run_dir: str, step: int) -> str:
+    return os.path.join(_folder(run_dir), f"meta-{step}.json")
+
+
+def _manager(run_dir: str) -> ocp.CheckpointManager:
+    directory = os.path.abspath(_folder(run_dir))
+    options = ocp.CheckpointManagerOptions(max_to_keep=None, create=True, enable_async_checkpointing=False)
     return ocp.CheckpointManager(directory, options=options)
 
 
@@ -54,29 +74,75 @@ def _flat(tree) -> tuple[dict, list, object, list[str]]:
     return {str(i): x for i, x in enumerate(leaves) if np.size(x) > 0}, leaves, treedef, paths
 
 
-def save(run_dir: str, step: int, state, meta: dict, max_to_keep: int = 2) -> None:
-    """Save `state` (any pytree of arrays) as checkpoint `step`, then its sidecar."""
+def _crc32(path: str) -> int:
+    crc = 0
+    with open(path, "rb") as f:
+        while block := f.read(1 << 20):
+            crc = zlib.crc32(block, crc)
+    return crc
+
+
+def _file_manifest(step_dir: str) -> dict[str, list[int]]:
+    """relative path -> [size, CRC-32] of every file orbax wrote for one step."""
+    out = {}
+    for root, _, files in os.walk(step_dir):
+        for name in files:
+            path = os.path.join(root, name)
+            out[os.path.relpath(path, step_dir)] = [os.path.getsize(path), _crc32(path)]
+    return out
+
+
+def step_folders(run_dir: str) -> list[int]:
+    """Every finished orbax step folder, complete (with sidecar) or not."""
+    folder = _folder(run_dir)
+    if not os.path.isdir(folder):
+        return []
+    return sorted(int(n) for n in os.listdir(folder) if n.isdigit() and os.path.isdir(os.path.join(folder, n)))
+
+
+def _remove(run_dir: str, step: int) -> None:
+    """Sidecar first: a step interrupted half-way through removal is incomplete, never half-complete."""
+    if os.path.exists(_meta_path(run_dir, step)):
+        os.remove(_meta_path(run_dir, step))
+    shutil.rmtree(os.path.join(_folder(run_dir), str(step)), ignore_errors=True)
+
+
+def save(run_dir: str, step: int, state, meta: dict, keep: int = KEEP) -> None:
+    """Save `state` (any pytree of arrays) as checkpoint `step`, then its sidecar; keep the newest `keep`."""
     payload, _, _, paths = _flat(state)
-    meta = {**meta, "leaf_paths": paths}
-    with _manager(run_dir, max_to_keep) as manager:
+    if os.path.isdir(os.path.join(_folder(run_dir), str(step))):
+        _remove(run_dir, step)  # an incomplete folder of a killed run at this step
+    with _manager(run_dir) as manager:
         manager.save(step, args=ocp.args.StandardSave(payload))
         manager.wait_until_finished()
-        kept = set(manager.all_steps())
-    folder = os.path.join(run_dir, CHECKPOINT_DIR)
-    write_json_atomic(os.path.join(folder, f"meta-{step}.json"), {"step": step, **meta})
-    for name in os.listdir(folder):  # drop sidecars of checkpoints orbax has rotated out
-        if name.startswith("meta-") and int(name[5:-5]) not in kept:
-            os.remove(os.path.join(folder, name))
+    files = _file_manifest(os.path.join(_folder(run_dir), str(step)))
+    write_json_atomic(_meta_path(run_dir, step), {"step": step, **meta, "leaf_paths": paths, "files": files})
+    complete = all_steps(run_dir)
+    for s in step_folders(run_dir):
+        if len(complete) > keep and s < complete[-keep]:
+            _remove(run_dir, s)
+
+
+def discard_after(run_dir: str, step: int | None) -> None:
+    """Remove every checkpoint newer than `step` (None: all) and orbax's unfinished temporary folders:
+    a resumed run writes those steps again."""
+    folder = _folder(run_dir)
+    if not os.path.isdir(folder):
+        return
+    for s in step_folders(run_dir):
+        if step is None or s > step:
+            _remove(run_dir, s)
+    for name in os.listdir(folder):
+        path = os.path.join(folder, name)
+        if ocp.utils.TMP_DIR_SUFFIX in name:
+            shutil.rmtree(path, ignore_errors=True)
+        elif name.startswith("meta-") and not os.path.isdir(os.path.join(folder, name[5:-5])):
+            os.remove(path)  # a sidecar whose step folder is gone
 
 
 def all_steps(run_dir: str) -> list[int]:
     """The complete checkpoints (those with their sidecar), oldest first."""
-    folder = os.path.join(run_dir, CHECKPOINT_DIR)
-    if not os.path.isdir(folder):
-        return []
-    with _manager(run_dir) as manager:
-        steps = sorted(manager.all_steps())
-    return [s for s in steps if os.path.exists(os.path.join(folder, f"meta-{s}.json"))]
+    return [s for s in step_folders(run_dir) if os.path.exists(_meta_path(run_dir, s))]
 
 
 def latest_step(run_dir: str) -> int | None:
@@ -86,41 +152,90 @@ def latest_step(run_dir: str) -> int | None:
 
 
 def read_meta(run_dir: str, step: int) -> dict:
-    with open(os.path.join(run_dir, CHECKPOINT_DIR, f"meta-{step}.json")) as f:
+    with open(_meta_path(run_dir, step)) as f:
         return json.load(f)
 
 
-def restore(run_dir: str, target, step: int | None = None):
-    """Restore checkpoint `step` (default: latest) into the structure and shapes of `target`.
+def _check_files(step_dir: str, files: dict) -> None:
+    for rel, (size, crc) in sorted(files.items()):
+        path = os.path.join(step_dir, rel)
+        if not os.path.isfile(path):
+            raise CheckpointError(f"{path} is missing")
+        actual = os.path.getsize(path)
+        if actual != size:
+            raise CheckpointError(f"{path} has {actual} bytes, {size} were written (truncated or changed)")
+        if _crc32(path) != crc:
+            raise CheckpointError(f"{path} fails its checksum (changed since it was written)")
 
-    Returns (state, meta). Raises CheckpointError if there is none or its shapes differ.
-    """
-    steps = all_steps(run_dir)
-    if not steps:
-        raise CheckpointError(f"no checkpoint in {os.path.join(run_dir, CHECKPOINT_DIR)}")
-    step = steps[-1] if step is None else step
-    if step not in steps:
-        raise CheckpointError(f"no checkpoint {step} in {run_dir}; it holds {steps}")
-    meta = read_meta(run_dir, step)
+
+def _restore_one(run_dir: str, step: int, target):
+    """Restore one checkpoint or raise CheckpointError with the reason (one line)."""
+    try:
+        meta = read_meta(run_dir, step)
+    except (OSError, ValueError) as e:
+        raise CheckpointError(f"its sidecar {_meta_path(run_dir, step)} is unreadable: {e}") from e
+    step_dir = os.path.join(_folder(run_dir), str(step))
+    if "files" in meta:  # sidecars written before checksums were recorded have none
+        _check_files(step_dir, meta["files"])
     payload, leaves, treedef, paths = _flat(target)
     stored_paths = meta.get("leaf_paths", paths)
-    mismatch = None
     if stored_paths != paths:
         extra = sorted(set(stored_paths) - set(paths))[:3]
         missing = sorted(set(paths) - set(stored_paths))[:3]
-        mismatch = f"its state has a different structure (only in the checkpoint: {extra}; only here: {missing})"
-    if mismatch is None:
-        abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, payload)
-        try:
-            with _manager(run_dir) as manager:
-                restored = manager.restore(step, args=ocp.args.StandardRestore(abstract))
-        except Exception as e:  # orbax raises several types for mismatched shapes
-            mismatch = f"{type(e).__name__}: {str(e).splitlines()[0]}"
-    if mismatch is not None:
         raise CheckpointError(
-            f"checkpoint {step} in {run_dir} does not match this run's state "
-            f"(a different env, algorithm, network size or seed count?): {mismatch}"
+            f"its state has a different structure (a different env, algorithm, network size or seed count?): "
+            f"only in the checkpoint: {extra}; only here: {missing}"
         )
+    abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, payload)
+    absl_logger = logging.getLogger("absl")
+    level = absl_logger.level
+    # orbax logs (as errors) every other step's damaged metadata while it lists the steps; a failure
+    # of this step is raised below, once, so its log lines are not needed
+    absl_logger.setLevel(logging.CRITICAL)
+    try:
+        with _manager(run_dir) as manager:
+            restored = manager.restore(step, args=ocp.args.StandardRestore(abstract))
+    except Exception as e:  # orbax raises several types for unreadable data and mismatched shapes
+        reason = f"{type(e).__name__}: {str(e).splitlines()[0][:300]}"
+        raise CheckpointError(f"orbax cannot read {step_dir}: {reason}") from e
+    finally:
+        absl_logger.setLevel(level)
     full = [restored[str(i)] if str(i) in payload else np.zeros(np.shape(x), np.asarray(x).dtype)
             for i, x in enumerate(leaves)]
     return jax.tree_util.tree_unflatten(treedef, full), meta
+
+
+def _warn(line: str) -> None:
+    print(f"warning: {line}", file=sys.stderr)
+
+
+def restore(run_dir: str, target, step: int | None = None, report: Callable[[str], None] = _warn):
+    """Restore checkpoint `step` into the structure and shapes of `target`; returns (state, meta).
+
+    With `step=None` the newest checkpoint that restores is used: each one that fails is reported
+    through `report` (one line: the file or folder, the step, why) and the one before it is tried.
+    Raises CheckpointError (one line) if there is none, or none restores.
+    """
+    steps = all_steps(run_dir)
+    if not steps:
+        raise CheckpointError(f"no checkpoint in {_folder(run_dir)}")
+    if step is not None:
+        if step not in steps:
+            raise CheckpointError(f"no checkpoint {step} in {run_dir}; it holds {steps}")
+        try:
+            return _restore_one(run_dir, step, target)
+        except CheckpointError as e:
+            raise CheckpointError(f"checkpoint {step} in {run_dir} does not restore: {e}") from e
+    failures = []
+    for s in reversed(steps):
+        try:
+            restored = _restore_one(run_dir, s, target)
+        except CheckpointError as e:
+            failures.append((s, e))
+            continue
+        for bad, why in failures:
+            report(f"checkpoint step {bad} does not restore: {why}; using step {s}")
+        return restored
+    raise CheckpointError(
+        f"no checkpoint in {_folder(run_dir)} restores ({'; '.join(f'step {s}: {e}' for s, e in failures)})"
+    )
