@@ -1,17 +1,25 @@
-"""A run directory: what `experiments.run` writes, and how to load a trained state back from it.
+"""A run directory: the one module that writes it, resumes it and reads it back.
 
-    run_dir/run.json          env, algo, seeds, backend, demo path, config (TrainConfig), config_hash
+    run_dir/run.json          env, algo, seeds, backend, demo path, eval seed, config (TrainConfig), config_hash
     run_dir/checkpoints/      orbax checkpoints of the whole TrainState (see arc_jax.checkpoint)
     run_dir/metrics.jsonl     one JSON line per evaluation
     run_dir/results.json      the final summary
+
+`train(run)` runs or resumes a `RunSpec` into its directory: it checks everything before writing
+anything, then alternates compiled chunks with evaluations, logs each evaluation, checkpoints (the
+policy is `should_checkpoint`) and writes the results. A resume takes every setting from run.json
+(`resume_spec`); only `total_steps` may grow, which extends the run.
 """
 
 from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+import sys
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # the file names below import without jax (experiments.report reads runs back)
     from arc_jax.demos import Demos
@@ -20,6 +28,72 @@ if TYPE_CHECKING:  # the file names below import without jax (experiments.report
 RUN_FILE = "run.json"
 RESULTS_FILE = "results.json"
 METRICS_FILE = "metrics.jsonl"
+RUN_KEYS = ("env", "algo", "seeds", "backend", "demo", "eval_seed")  # what a run is, beside its config
+DEFAULT_EVAL_SEED = 12345  # what run.json files written before eval_seed was stored used
+
+
+class RunError(ValueError):
+    """A run that cannot go as asked (bad settings, a run directory it cannot use): one line, exit 2."""
+
+
+class NotFiniteError(Exception):
+    """A NaN or inf in the losses or parameters: exit code 3, the last good checkpoint kept."""
+
+
+@dataclass
+class RunSpec:
+    """Everything a run needs, resolved and checked."""
+
+    env: str
+    algo: str
+    seeds: list[int]
+    config: Any  # TrainConfig
+    run_dir: str
+    resume: bool = False
+    demo: str | None = None
+    backend: str | None = None
+    devices: Any = 1
+    checkpoint_every: int = 1
+    progress: bool = False
+    tensorboard: bool = False
+    eval_seed: int = DEFAULT_EVAL_SEED
+    time_budget_s: float | None = None
+
+
+@dataclass
+class Finished:
+    """What `train` returns: the results (as written to results.json) and what the figures need."""
+
+    results: dict
+    history: list[dict]
+    last_eval: dict
+    info: dict
+    spec: Any  # EnvSpec
+    demos: Demos | None = None
+
+
+# -- reading a run directory -----------------------------------------------------------------------
+def read_run_info(run_dir: str) -> dict:
+    path = os.path.join(run_dir, RUN_FILE)
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"{run_dir} is not a run directory (no {RUN_FILE})")
+    with open(path) as f:
+        return json.load(f)
+
+
+def read_metrics(run_dir: str) -> list[dict]:
+    """metrics.jsonl: one dict per evaluation, oldest first."""
+    with open(os.path.join(run_dir, METRICS_FILE)) as f:
+        return [json.loads(line) for line in f if line.strip()]
+
+
+def read_results(run_dir: str) -> dict:
+    """results.json, with `run_dir` added; ValueError if the run has not finished."""
+    path = os.path.join(run_dir, RESULTS_FILE)
+    if not os.path.exists(path):
+        raise ValueError(f"{run_dir} has no {RESULTS_FILE} (not a finished run)")
+    with open(path) as f:
+        return {**json.load(f), "run_dir": run_dir}
 
 
 @dataclass
@@ -29,14 +103,6 @@ class LoadedRun:
     state: TrainState  # leading [seeds] axis
     meta: dict  # the checkpoint's sidecar
     demos: Demos | None = None  # the run's demo file, as the trainer was built with it
-
-
-def read_run_info(run_dir: str) -> dict:
-    path = os.path.join(run_dir, RUN_FILE)
-    if not os.path.exists(path):
-        raise FileNotFoundError(f"{run_dir} is not a run directory (no {RUN_FILE})")
-    with open(path) as f:
-        return json.load(f)
 
 
 def build_trainer(info: dict) -> tuple[Trainer, Demos | None]:
@@ -63,3 +129,381 @@ def load_run(run_dir: str, step: int | None = None) -> LoadedRun:
     target = trainer.init(info["seeds"])
     state, meta = checkpoint.restore(run_dir, target, step)
     return LoadedRun(info=info, trainer=trainer, state=state, meta=meta, demos=demos)
+
+
+# -- resuming: the run comes from run.json ---------------------------------------------------------
+def _stored_config(stored: dict, run_dir: str):
+    from arc_jax.config import TrainConfig
+
+    try:
+        return TrainConfig.from_dict(dict(stored["config"]))  # lists back to tuples: no list/tuple "differences"
+    except (TypeError, ValueError) as e:
+        raise RunError(f"cannot resume {run_dir}: its {RUN_FILE} does not describe a run of this version ({e})") from e
+
+
+def _info_of(run: RunSpec) -> dict:
+    """What run.json would hold about `run`, for comparing (the demo path as given, made absolute)."""
+    return {"env": run.env, "algo": run.algo, "seeds": list(run.seeds), "backend": run.backend,
+            "demo": None if run.demo is None else os.path.abspath(run.demo), "eval_seed": run.eval_seed,
+            "config": run.config.to_dict()}
+
+
+def differences(stored: dict, current: dict, run_dir: str, keys: Iterable[str] | None = None) -> list[str]:
+    """`name (run.json: X, given: Y)` for every one of `keys` (default: all) where `current` (a
+    run.json-like dict) differs from the stored run.json. `total_steps` may grow (that extends the
+    run); it differs only when smaller."""
+    stored_cfg, current_cfg = _stored_config(stored, run_dir), _stored_config(current, run_dir)
+    config_keys = list(stored_cfg.to_dict())
+    keys = list(RUN_KEYS) + config_keys if keys is None else list(keys)
+    out = []
+    for key in keys:
+        if key in RUN_KEYS:
+            if key == "eval_seed" and "eval_seed" not in stored:
+                continue  # not recorded by older versions: the given one is used
+            was, now = stored.get(key), current.get(key)
+        elif key in config_keys:
+            was, now = getattr(stored_cfg, key), getattr(current_cfg, key)
+            if key == "total_steps" and now >= was:
+                continue
+        else:
+            continue
+        if was != now:
+            out.append(f"{key} (run.json: {was!r}, given: {now!r})")
+    return out
+
+
+def resume_spec(given: RunSpec, explicit: Iterable[str]) -> RunSpec:
+    """The run to resume in `given.run_dir`: env, algo, seeds and every setting from its run.json.
+
+    `explicit` names what the command line gave; each must agree with run.json, except
+    `total_steps`, which may grow (the run is extended). How the run is driven (devices, progress,
+    tensorboard, checkpoint_every, time budget) comes from `given`. Raises RunError naming the
+    differences.
+    """
+    stored = read_run_info(given.run_dir)
+    explicit = set(explicit)
+    diff = differences(stored, _info_of(given), given.run_dir, explicit)
+    if diff:
+        raise RunError(
+            f"cannot resume {given.run_dir}: the command line differs from its {RUN_FILE} in {', '.join(diff)}; "
+            f"a resume takes every setting from {RUN_FILE}, and only total_steps may grow (that extends the run)"
+        )
+    config = _stored_config(stored, given.run_dir)
+    if "total_steps" in explicit:
+        config = config.replace(total_steps=given.config.total_steps)
+    return RunSpec(
+        env=stored["env"], algo=stored["algo"], seeds=list(stored["seeds"]), config=config,
+        run_dir=given.run_dir, resume=True, demo=stored.get("demo"), backend=stored.get("backend"),
+        devices=given.devices, checkpoint_every=given.checkpoint_every, progress=given.progress,
+        tensorboard=given.tensorboard, eval_seed=int(stored.get("eval_seed", given.eval_seed)),
+        time_budget_s=given.time_budget_s,
+    )
+
+
+# -- building the run (all checks before anything is written) --------------------------------------
+def _load_demos(run: RunSpec, spec, algo):
+    from arc_jax.demos import DemoError, load_demos
+
+    if not (algo.imitation or run.demo):
+        return None, None
+    demo_path = os.path.abspath(run.demo or spec.demo_path)
+    if not os.path.exists(demo_path):
+        raise RunError(
+            f"demo file not found: {demo_path} (make it with `python -m experiments.expert env={run.env}` "
+            f"or pass demo=PATH)"
+        )
+    try:
+        demos = load_demos(demo_path, spec.obs_size, spec.action_size, env=spec.name)
+        if algo.imitation:
+            demos.transitions(run.config.expert_episodes)
+    except DemoError as e:
+        raise RunError(str(e)) from e
+    return demo_path, demos
+
+
+def prepare(run: RunSpec):
+    """Env, demos, trainer and run.json contents; raises RunError for any impossible combination."""
+    import numpy as np
+
+    from arc_jax.algorithms import get_algorithm
+    from arc_jax.config import ConfigError
+    from arc_jax.loop import Trainer
+    from envs.registry import make_env
+
+    try:
+        run.config.validate()
+        spec = make_env(run.env, backend=run.backend, episode_length=run.config.episode_length)
+    except (ConfigError, ValueError) as e:
+        raise RunError(str(e)) from e
+    algo = get_algorithm(run.algo)
+    demo_path, demos = _load_demos(run, spec, algo)
+    try:
+        trainer = Trainer(spec, run.config, demos if algo.imitation else None)
+    except (ConfigError, ValueError) as e:
+        raise RunError(str(e)) from e
+    imitated = demos.returns[: run.config.expert_episodes] if demos is not None and algo.imitation else None
+    info = {
+        "env": run.env,
+        "algo": run.algo,
+        "seeds": run.seeds,
+        "backend": run.backend,
+        "demo": demo_path if algo.imitation else None,
+        "eval_seed": run.eval_seed,
+        "config": run.config.to_dict(),
+        "config_hash": run.config.hash(),
+        "expert_return_mean": None if demos is None else float(np.mean(demos.returns)),
+        "expert_return_std": None if demos is None else float(np.std(demos.returns)),
+        # The file's mean above; this one is of the first `expert_episodes`, the ones imitated.
+        "imitated_return_mean": None if imitated is None else float(np.mean(imitated)),
+    }
+    return spec, demos, trainer, info
+
+
+# -- creating or reopening the directory -----------------------------------------------------------
+@dataclass
+class Progress:
+    """Where a run stands: iterations done, the evaluations logged so far, wall clock before this process."""
+
+    iteration: int = 0
+    history: list[dict] = field(default_factory=list)
+    wall_before: float = 0.0
+
+
+def write_metrics(run_dir: str, history: list[dict]) -> None:
+    with open(os.path.join(run_dir, METRICS_FILE), "w") as f:
+        f.writelines(json.dumps(record) + "\n" for record in history)
+
+
+def append_metrics(run_dir: str, record: dict) -> None:
+    with open(os.path.join(run_dir, METRICS_FILE), "a") as f:
+        f.write(json.dumps(record) + "\n")
+
+
+def _create(run: RunSpec, info: dict) -> None:
+    from arc_jax import checkpoint
+
+    if os.path.exists(os.path.join(run.run_dir, RUN_FILE)):
+        raise RunError(f"{run.run_dir} already holds a run; pass resume=true to continue it or another run_dir")
+    os.makedirs(run.run_dir, exist_ok=True)
+    checkpoint.write_json_atomic(os.path.join(run.run_dir, RUN_FILE), info)
+    write_metrics(run.run_dir, [])
+
+
+def _restore(run: RunSpec, state) -> tuple[Any, Progress]:
+    """The newest checkpoint that restores (damaged ones are reported and skipped), or a fresh start
+    when the run was stopped before its first checkpoint. RunError when nothing is left to resume."""
+    from arc_jax import checkpoint
+
+    if not checkpoint.all_steps(run.run_dir):
+        logged = len(read_metrics(run.run_dir)) if os.path.exists(os.path.join(run.run_dir, METRICS_FILE)) else 0
+        finished = os.path.exists(os.path.join(run.run_dir, RESULTS_FILE))
+        # A run killed before its first checkpoint was complete starts over, which is resuming it; one
+        # that has logged evaluations past its first checkpoint has lost its checkpoints.
+        if finished or logged > run.checkpoint_every:
+            raise RunError(
+                f"cannot resume {run.run_dir}: it holds no complete checkpoint in {checkpoint.CHECKPOINT_DIR}/ "
+                f"but has {logged} evaluation(s) logged{' and results' if finished else ''}; "
+                f"start it again in a new run_dir"
+            )
+        checkpoint.discard_after(run.run_dir, None)
+        return state, Progress()  # stopped before its first checkpoint: starting over is resuming
+    try:
+        state, meta = checkpoint.restore(run.run_dir, state)
+    except checkpoint.CheckpointError as e:
+        raise RunError(f"cannot resume {run.run_dir}: {e}") from e
+    checkpoint.discard_after(run.run_dir, meta["step"])  # damaged or unfinished newer ones
+    return state, Progress(meta["iteration"], meta["history"], meta["wall_clock_s"])
+
+
+def open_run(run: RunSpec, info: dict, trainer) -> tuple[Any, Progress]:
+    """Create the run directory, or reopen it to resume: the state to go on from and the progress.
+    The directory is checked before the state is built (compiled)."""
+    from arc_jax import checkpoint
+
+    if not run.resume:
+        _create(run, info)
+        return trainer.init(run.seeds), Progress()
+    if not os.path.exists(os.path.join(run.run_dir, RUN_FILE)):
+        raise RunError(f"resume=true but {run.run_dir} holds no run to resume (no {RUN_FILE})")
+    stored = read_run_info(run.run_dir)
+    diff = differences(stored, info, run.run_dir)
+    if diff:
+        raise RunError(f"cannot resume {run.run_dir}: its {RUN_FILE} differs from this run in {', '.join(diff)}")
+    state, progress = _restore(run, trainer.init(run.seeds))
+    if info["config_hash"] != stored["config_hash"]:  # extended: run.json says what the run now is
+        checkpoint.write_json_atomic(os.path.join(run.run_dir, RUN_FILE), {**stored, **info})
+        for stale in (RESULTS_FILE, "table.md"):
+            if os.path.exists(os.path.join(run.run_dir, stale)):
+                os.remove(os.path.join(run.run_dir, stale))
+    # The metrics file restarts from the checkpoint's history: evaluations logged after the last
+    # checkpoint by a killed process are redone, not duplicated.
+    write_metrics(run.run_dir, progress.history)
+    return state, progress
+
+
+# -- the host loop ---------------------------------------------------------------------------------
+def should_checkpoint(run: RunSpec, evaluations: int, iteration: int, total_iterations: int, out_of_time: bool) -> bool:
+    """The checkpoint policy: every `checkpoint_every` evaluations, at the end, and when out of time."""
+    return evaluations % run.checkpoint_every == 0 or iteration == total_iterations or out_of_time
+
+
+def device_description() -> str:
+    import jax
+
+    d = jax.devices()[0]
+    kind = getattr(d, "device_kind", d.platform)
+    return f"{len(jax.devices())}x {kind} ({d.platform}), jax {jax.__version__}"
+
+
+def _record(trainer, state, metrics: dict, ev: dict, iteration: int, wall: float) -> dict:
+    import numpy as np
+
+    per_seed = np.asarray(ev["returns"]).mean(axis=1)
+    return {
+        "iteration": iteration,
+        "env_steps": int(iteration * trainer.steps_per_iteration) if trainer.algo.learner != "bc" else 0,
+        "gradient_steps": int(np.asarray(state.agent.steps)[0]),
+        "eval_return_mean": float(per_seed.mean()),
+        "eval_return_std": float(per_seed.std()),
+        "eval_returns_per_seed": per_seed.tolist(),
+        "wall_clock_s": wall,
+        **{k: float(np.mean(v)) for k, v in metrics.items() if k != "finite"},
+    }
+
+
+def _check_finite(metrics: dict, run: RunSpec, trainer, iteration: int) -> None:
+    import numpy as np
+
+    finite = np.asarray(metrics["finite"]).astype(bool)
+    for k, v in metrics.items():
+        if k != "finite":
+            finite &= np.isfinite(np.asarray(v, np.float64))
+    if not finite.all():
+        bad = [run.seeds[i] for i in np.flatnonzero(~finite)]
+        raise NotFiniteError(
+            f"NaN or inf in the losses or parameters of seed(s) {bad} by env step "
+            f"{iteration * trainer.steps_per_iteration} (iteration {iteration}); the last good checkpoint "
+            f"in {run.run_dir} is kept"
+        )
+
+
+def _progress_bar(run: RunSpec, trainer, start_iteration: int):
+    from tqdm import tqdm
+
+    return tqdm(
+        total=trainer.total_iterations * trainer.steps_per_iteration,
+        initial=start_iteration * trainer.steps_per_iteration,
+        unit="grad step" if trainer.algo.learner == "bc" else "env step",
+        unit_scale=True,
+        desc=f"{run.env} {run.algo} x{len(run.seeds)}",
+        disable=not run.progress,
+        dynamic_ncols=True,
+    )
+
+
+class _Logger:
+    """metrics.jsonl, and TensorBoard when asked for."""
+
+    def __init__(self, run: RunSpec):
+        self.run_dir, self.writer = run.run_dir, None
+        if run.tensorboard:
+            from tensorboardX import SummaryWriter
+
+            self.writer = SummaryWriter(os.path.join(run.run_dir, "tb"))
+
+    def log(self, record: dict, step: int) -> None:
+        append_metrics(self.run_dir, record)
+        if self.writer is not None:
+            for k, v in record.items():
+                if isinstance(v, float):
+                    self.writer.add_scalar(k, v, step)
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
+def _loop(run: RunSpec, trainer, state, progress: Progress, config_hash: str):
+    """Chunks, evaluations, logs and checkpoints until the end of the schedule or the time budget.
+    Returns (state, iteration, the last evaluation or None)."""
+    import jax
+
+    from arc_jax import checkpoint
+
+    eval_key = jax.random.PRNGKey(run.eval_seed)
+    history, iteration, last_eval = progress.history, progress.iteration, None
+    logger, bar, t_start = _Logger(run), _progress_bar(run, trainer, iteration), time.time()
+    try:
+        for mode, n in trainer.plan(iteration):
+            if mode == "pretrain":
+                state, _ = trainer.pretrain_disc(state)
+                continue
+            state, metrics = trainer.chunk(state, n, mode)
+            iteration += n
+            metrics = jax.device_get(metrics)
+            _check_finite(metrics, run, trainer, iteration)
+            # The key depends on the iteration alone: a resumed run evaluates as an uninterrupted one.
+            last_eval = trainer.evaluate(state, jax.random.fold_in(eval_key, iteration))
+            wall = progress.wall_before + time.time() - t_start
+            record = _record(trainer, state, metrics, last_eval, iteration, wall)
+            history.append(record)
+            logger.log(record, trainer.steps_per_iteration * iteration)
+            # Stop at the first evaluation past the time budget; a later resume=true goes on.
+            out_of_time = run.time_budget_s is not None and time.time() - t_start > run.time_budget_s
+            if should_checkpoint(run, len(history), iteration, trainer.total_iterations, out_of_time):
+                meta = {"iteration": iteration, "history": history, "wall_clock_s": wall, "config_hash": config_hash}
+                checkpoint.save(run.run_dir, iteration, jax.device_get(state), meta)
+            bar.set_postfix(ret=f"{record['eval_return_mean']:.3g}", refresh=False)
+            bar.update(n * trainer.steps_per_iteration)
+            if out_of_time:
+                print(f"time budget of {run.time_budget_s:.0f} s reached at iteration {iteration}", file=sys.stderr)
+                break
+    finally:
+        bar.close()
+        logger.close()
+    if last_eval is None:  # resumed a finished run: evaluate once more
+        last_eval = trainer.evaluate(state, jax.random.fold_in(eval_key, iteration))
+    return state, iteration, last_eval
+
+
+def summarise(run: RunSpec, trainer, info: dict, history: list[dict], last_eval: dict, iteration: int) -> dict:
+    """The results.json of a run."""
+    import numpy as np
+
+    per_seed = np.asarray(last_eval["returns"]).mean(axis=1)
+    wall = history[-1]["wall_clock_s"] if history else 0.0
+    env_steps = 0 if trainer.algo.learner == "bc" else iteration * trainer.steps_per_iteration
+    return {
+        "env": run.env,
+        "algo": run.algo,
+        "seeds": run.seeds,
+        "total_env_steps": int(env_steps),
+        "eval_return_mean": float(per_seed.mean()),
+        "eval_return_std": float(per_seed.std()),
+        "eval_returns_per_seed": per_seed.tolist(),
+        "eval_episodes_per_seed": int(np.asarray(last_eval["returns"]).shape[1]),
+        "expert_return_mean": info["expert_return_mean"],
+        "expert_return_std": info["expert_return_std"],
+        "imitated_return_mean": info["imitated_return_mean"],
+        "wall_clock_s": wall,
+        "env_steps_per_s": env_steps / wall if wall > 0 else None,
+        "completed": iteration >= trainer.total_iterations,
+        "gradient_steps": int(history[-1]["gradient_steps"]) if history else 0,
+        "device": device_description(),
+        "config_hash": info["config_hash"],
+    }
+
+
+def train(run: RunSpec) -> Finished:
+    """Run (or resume, or extend) `run` into `run.run_dir`; writes run.json, metrics.jsonl,
+    checkpoints/ and results.json. RunError (nothing written) for impossible settings."""
+    from arc_jax import checkpoint
+    from arc_jax.sharding import place_on_devices
+
+    spec, demos, trainer, info = prepare(run)
+    state, progress = open_run(run, info, trainer)
+    state = place_on_devices(state, run.devices)
+    state, iteration, last_eval = _loop(run, trainer, state, progress, info["config_hash"])
+    results = summarise(run, trainer, info, progress.history, last_eval, iteration)
+    checkpoint.write_json_atomic(os.path.join(run.run_dir, RESULTS_FILE), results)
+    return Finished(results=results, history=progress.history, last_eval=last_eval, info=info, spec=spec, demos=demos)

@@ -6,12 +6,11 @@ evaluation); see arc_jax.runs. Nothing here imports jax, so tables and plots bui
 
 from __future__ import annotations
 
-import json
 import os
 
 import numpy as np
 
-from arc_jax.runs import METRICS_FILE, RESULTS_FILE
+from arc_jax.runs import read_metrics, read_results
 
 PAPER_ORDER = (
     "arc_f_max_rkl", "f_max_rkl", "naive_diff_f_max_rkl", "arc_gail", "gail", "naive_diff_gail", "bc",
@@ -25,11 +24,7 @@ def paper_rank(result: dict) -> int:
 
 def load_results(run_dir: str) -> dict:
     """The run's results.json, with `run_dir` added; ValueError if the run has not finished."""
-    path = os.path.join(run_dir, RESULTS_FILE)
-    if not os.path.exists(path):
-        raise ValueError(f"{run_dir} has no {RESULTS_FILE} (not a finished run)")
-    with open(path) as f:
-        return {**json.load(f), "run_dir": run_dir}
+    return read_results(run_dir)
 
 
 def pool_results(results: list[dict]) -> list[dict]:
@@ -99,8 +94,7 @@ def _row_evaluations(row: dict, results: list[dict]) -> tuple[str, list[int], np
     x_key = "gradient_steps" if row["algo"] == "bc" else "env_steps"
     per_run = []
     for r in members:
-        with open(os.path.join(r["run_dir"], METRICS_FILE)) as f:
-            lines = [json.loads(line) for line in f if line.strip()]
+        lines = read_metrics(r["run_dir"])
         per_run.append({int(m[x_key]): m["eval_returns_per_seed"] for m in lines})
     shared = sorted(set.intersection(*(set(p) for p in per_run)))
     returns = np.array([sum((p[x] for p in per_run), []) for x in shared], dtype=np.float64).reshape(
@@ -178,3 +172,48 @@ def plot_curves(curves: dict[str, list[dict]], path: str) -> list[str]:
         plt.close(fig)
         written.append(out)
     return written
+
+
+def plot_run(run_dir: str, env: str, algo: str, family: str, history: list[dict], last_eval: dict,
+             expert_return_mean: float | None, demos=None) -> None:
+    """One run's figures: curves.png (the evaluations, mean ± std over seeds) and, for the Fetch
+    tasks, actions.png (|action| over seed 0's first evaluation episode, beside the expert's)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x_key = "gradient_steps" if algo == "bc" else "env_steps"
+    xs = np.array([h[x_key] for h in history])
+    ys = np.array([h["eval_returns_per_seed"] for h in history])
+    fig, ax = plt.subplots(figsize=(6, 4))
+    if len(xs):
+        mean, std = ys.mean(axis=1), ys.std(axis=1)
+        ax.plot(xs, mean, label=f"{algo} (mean of {ys.shape[1]} seeds)")
+        ax.fill_between(xs, mean - std, mean + std, alpha=0.25, label="± std over seeds")
+    if expert_return_mean is not None:
+        ax.axhline(expert_return_mean, color="k", linestyle="--", label="expert")
+    ax.set_xlabel(x_key.replace("_", " "))
+    ax.set_ylabel("true return (deterministic policy)")
+    ax.set_title(f"{env}: {algo}")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(os.path.join(run_dir, "curves.png"), dpi=120)
+    plt.close(fig)
+
+    if family == "fetch":
+        actions = np.abs(np.asarray(last_eval["actions"])[0])  # seed 0, episode 0: [T, a]
+        expert = np.abs(demos.actions[0][: demos.lengths[0]]) if demos is not None else None
+        fig, axes = plt.subplots(1, actions.shape[1], figsize=(5 * actions.shape[1], 3.5), squeeze=False)
+        for d, ax in enumerate(axes[0]):
+            ax.plot(np.arange(len(actions)), actions[:, d], marker="o", label=algo)
+            if expert is not None:
+                ax.plot(np.arange(len(expert)), expert[:, d], marker="s", linestyle="--", label="expert")
+            ax.set_xlabel("time step")
+            ax.set_ylabel(f"|action[{d}]|")
+            ax.set_ylim(0, 1.05)
+            ax.legend()
+        fig.suptitle(f"{env}: action magnitude over one episode")
+        fig.tight_layout()
+        fig.savefig(os.path.join(run_dir, "actions.png"), dpi=120)
+        plt.close(fig)

@@ -16,8 +16,9 @@ import sys
 import time
 
 from arc_jax.runs import RESULTS_FILE, RUN_FILE
+from experiments.args import parse_value
 from experiments.report import learning_curves, load_results, paper_rank, plot_curves, results_table
-from experiments.run import EXIT_BAD_INPUT, UsageError, _parse_value, compose, train
+from experiments.run import EXIT_BAD_INPUT, UsageError, compose, train
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -32,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{args['run_dir']}", file=sys.stderr)
         return EXIT_BAD_INPUT
     env = args.pop("env", "fetch_reach")
-    algos = _parse_value(args.pop("algos", "[arc_f_max_rkl,f_max_rkl,arc_gail,gail]"))
+    algos = parse_value(args.pop("algos", "[arc_f_max_rkl,f_max_rkl,arc_gail,gail]"))
     if isinstance(algos, str):
         algos = [algos]
     out = args.pop("out", os.path.join("runs", f"suite-{env}-{time.strftime('%Y%m%d-%H%M%S')}"))
