@@ -1,5 +1,3 @@
 """Environments: the registry, the Brax tasks, Fetch, the driving toy."""
 
-from arc_jax import quiet_imports as _quiet_imports
-
-_quiet_imports.install()  # mujoco-mjx's "Failed to import warp" lines (see the module)
+import arc_jax  # noqa: F401  (installs the hook that silences mujoco-mjx's optional-Warp import lines)
