@@ -131,6 +131,11 @@ BAD_INPUTS = [
     (["env=driving1d", "algo=gail", "demo=/nonexistent/demos.npz"], "demo file not found", "experiments.expert"),
     (["env=driving1d", "algo=gail", "train_every=7", "num_envs=2"], "multiple of num_envs", ""),
     (["env=driving1d", "algo=gail", "disc_bn=sometimes"], "batch-norm mode", "running"),
+    # impossible settings that used to train (to a NaN, or without complaint): refused before compiling
+    (["env=driving1d", "algo=sac", "batch_size=0"], "setting 'batch_size' = 0 is out of range", "1 .. replay_size"),
+    (["env=driving1d", "algo=sac", "alpha=-1"], "setting 'alpha' = -1.0 is out of range", ">= 0"),
+    (["env=driving1d", "algo=sac", "gamma=1.5"], "setting 'gamma' = 1.5 is out of range", "[0, 1)"),
+    (["env=driving1d", "algo=sac", "resume=true"], "holds no run to resume", ""),
 ]
 
 
@@ -164,9 +169,14 @@ def test_resume_with_another_config_is_refused(tmp_path, capsys):
     run_dir = tmp_path / "r"
     args = ["algo=sac", "seeds=1", "total_steps=200", "eval_every=100", *TOY, f"run_dir={run_dir}"]
     assert run_cli.main(args) == 0
+    capsys.readouterr()
     assert run_cli.main([*args, "alpha=0.5", "resume=true"]) == run_cli.EXIT_BAD_INPUT
-    assert "cannot resume" in capsys.readouterr().err
+    err = capsys.readouterr().err.strip().splitlines()
+    # the one difference, both values; the lists equal to run.json's (hidden=[16,16]) are none
+    assert len(err) == 1 and "cannot resume" in err[0] and "in alpha (run.json: 0.2, given: 0.5);" in err[0], err
     assert run_cli.main(args) == run_cli.EXIT_BAD_INPUT  # an existing run is not overwritten
+    assert run_cli.main(["env=driving1d", "algo=sac", "resume=true"]) == run_cli.EXIT_BAD_INPUT
+    assert "resume=true needs run_dir" in capsys.readouterr().err
 
 
 def test_expert_from_a_sac_runs_checkpoint(tmp_path, capsys):
@@ -214,9 +224,13 @@ def test_expert_from_a_sac_runs_checkpoint(tmp_path, capsys):
         expert_cli.main([f"from_run={run_dir}", "total_steps=5"])
 
 
-def test_nan_stops_the_run_naming_seed_and_step_and_keeps_the_checkpoint(tmp_path, capsys):
+def test_nan_stops_the_run_naming_seed_and_step_and_keeps_the_checkpoint(tmp_path, capsys, monkeypatch):
+    from arc_jax.config import TrainConfig
+
     run_dir = tmp_path / "nan"
-    # A NaN reward scale poisons the first critic step (the warm-up chunk before it is finite).
+    # A NaN reward scale poisons the first critic step (the warm-up chunk before it is finite). The
+    # range checks refuse it, so they are switched off here: this tests what happens at run time.
+    monkeypatch.setattr(TrainConfig, "validate", lambda self: None)
     args = ["algo=sac", "seeds=2", "total_steps=400", "eval_every=100", "reward_scale=.nan", *TOY,
             f"run_dir={run_dir}"]
     assert run_cli.main(args) == run_cli.EXIT_NOT_FINITE
