@@ -6,6 +6,7 @@ is a string) and then checked against the type of the setting's default.
 
 from __future__ import annotations
 
+import re
 from typing import Any
 
 import yaml
@@ -13,10 +14,15 @@ import yaml
 from arc_jax.runs import RunError as UsageError  # bad input: printed as one line, exit code 2
 
 __all__ = ["UsageError", "coerce", "parse_overrides", "parse_value"]
+# YAML 1.1 (PyYAML) reads `1e-3` as a string (its floats need a dot): numbers in e-notation are floats here
+_E_NOTATION = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+$")
 
 
 def parse_value(text: str) -> Any:
-    """A command-line value as YAML (`[256,256]` -> [256, 256], `.nan` -> nan); unparsable text stays a string."""
+    """A command-line value as YAML (`[256,256]` -> [256, 256], `.nan` -> nan, and `3e-4` -> 0.0003);
+    unparsable text stays a string."""
+    if _E_NOTATION.match(text.strip()):
+        return float(text)
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError:

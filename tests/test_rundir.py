@@ -185,6 +185,15 @@ def test_every_setting_has_a_range_check():
         base.replace(num_envs=2, train_every=7).validate()
 
 
+def test_command_line_values():
+    from experiments.args import parse_value
+
+    assert parse_value("3e-4") == 3e-4 and parse_value("-1e-3") == -1e-3 and parse_value("1E4") == 1e4
+    assert parse_value("[256,256]") == [256, 256] and parse_value("relu") == "relu" and parse_value("null") is None
+    cfg = run_cli.compose(["env=driving1d", "algo=sac", "actor_lr=3e-4", "replay_size=2e4", "hidden=[8,8]"]).config
+    assert (cfg.actor_lr, cfg.replay_size, cfg.hidden) == (3e-4, 20000, (8, 8))
+
+
 @pytest.mark.parametrize("env", ["driving1d", "fetch_reach", "hopper"])
 def test_every_algorithm_composes_to_valid_settings(env):
     from arc_jax.algorithms import ALGORITHMS
