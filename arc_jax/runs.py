@@ -333,21 +333,23 @@ def _restore(run: RunSpec, state) -> tuple[Any, Progress]:
     return state, Progress(meta["iteration"], meta["history"], meta["wall_clock_s"])
 
 
-def open_run(run: RunSpec, info: dict, trainer) -> tuple[Any, Progress]:
+def open_run(run: RunSpec, info: dict, trainer, transform: str | None = None) -> tuple[Any, Progress]:
     """Create the run directory, or reopen it to resume: the state to go on from and the progress.
-    The directory is checked before the state is built (compiled)."""
+    The directory is checked before the state is built (compiled). transform: this run's reward
+    transform in a group's trainer (None: the trainer's own)."""
     from arc_jax import checkpoint
 
+    transforms = None if transform is None else [transform] * len(run.seeds)
     if not run.resume:
         _create(run, info)
-        return trainer.init(run.seeds), Progress()
+        return trainer.init(run.seeds, transforms), Progress()
     if not os.path.exists(os.path.join(run.run_dir, RUN_FILE)):
         raise RunError(f"resume=true but {run.run_dir} holds no run to resume (no {RUN_FILE})")
     stored = read_run_info(run.run_dir)
     diff = differences(stored, info, run.run_dir)
     if diff:
         raise RunError(f"cannot resume {run.run_dir}: its {RUN_FILE} differs from this run in {', '.join(diff)}")
-    state, progress = _restore(run, trainer.init(run.seeds))
+    state, progress = _restore(run, trainer.init(run.seeds, transforms))
     if info["config_hash"] != stored["config_hash"]:  # extended: run.json says what the run now is
         checkpoint.write_json_atomic(os.path.join(run.run_dir, RUN_FILE), {**stored, **info})
         for stale in (RESULTS_FILE, "table.md"):
@@ -373,14 +375,14 @@ def device_description() -> str:
     return f"{len(jax.devices())}x {kind} ({d.platform}), jax {jax.__version__}"
 
 
-def _record(trainer, state, metrics: dict, ev: dict, iteration: int, wall: float) -> dict:
+def _record(trainer, agent_steps, metrics: dict, ev: dict, iteration: int, wall: float) -> dict:
     import numpy as np
 
     per_seed = np.asarray(ev["returns"]).mean(axis=1)
     return {
         "iteration": iteration,
         "env_steps": int(iteration * trainer.steps_per_iteration) if trainer.algo.learner != "bc" else 0,
-        "gradient_steps": int(np.asarray(state.agent.steps)[0]),
+        "gradient_steps": int(np.asarray(agent_steps)[0]),
         "eval_return_mean": float(per_seed.mean()),
         "eval_return_std": float(per_seed.std()),
         "eval_returns_per_seed": per_seed.tolist(),
@@ -405,7 +407,7 @@ def _check_finite(metrics: dict, run: RunSpec, trainer, iteration: int) -> None:
         )
 
 
-def _progress_bar(run: RunSpec, trainer, start_iteration: int):
+def _progress_bar(run: RunSpec, algos: list[str], trainer, start_iteration: int):
     from tqdm import tqdm
 
     return tqdm(
@@ -413,7 +415,7 @@ def _progress_bar(run: RunSpec, trainer, start_iteration: int):
         initial=start_iteration * trainer.steps_per_iteration,
         unit="grad step" if trainer.algo.learner == "bc" else "env step",
         unit_scale=True,
-        desc=f"{run.env} {run.algo} x{len(run.seeds)}",
+        desc=f"{run.env} {'+'.join(algos)} x{len(run.seeds)}",
         disable=not run.progress,
         dynamic_ncols=True,
     )
@@ -441,41 +443,69 @@ class _Logger:
             self.writer.close()
 
 
-def _loop(run: RunSpec, trainer, state, progress: Progress, config_hash: str):
-    """Chunks, evaluations, logs and checkpoints until the end of the schedule or the time budget.
-    Returns (state, iteration, the last evaluation or None)."""
+@dataclass
+class _Member:
+    """One run of a group: its spec, run.json contents, rows of the group's state, and progress."""
+
+    run: RunSpec
+    info: dict
+    rows: slice
+    progress: Progress
+    logger: _Logger | None = None
+
+
+def _take(tree, rows: slice):
+    import jax
+
+    return jax.tree_util.tree_map(lambda x: x[rows], tree)
+
+
+def _loop(members: list[_Member], trainer, state):
+    """Chunks, evaluations, logs and checkpoints until the end of the schedule or the time budget,
+    for every member of the group (one run: a group of one). Returns (state, iteration, the last
+    evaluation of every member or None)."""
     import jax
 
     from arc_jax import checkpoint
 
-    eval_key = jax.random.PRNGKey(run.eval_seed)
-    history, iteration, last_eval = progress.history, progress.iteration, None
-    logger, bar, t_start = _Logger(run), _progress_bar(run, trainer, iteration), time.time()
+    lead = members[0].run
+    eval_key = jax.random.PRNGKey(lead.eval_seed)
+    iteration, last_eval = members[0].progress.iteration, None
+    bar, t_start = _progress_bar(lead, [m.run.algo for m in members], trainer, iteration), time.time()
+    for m in members:
+        m.logger = _Logger(m.run)
     try:
         for first, stop in trainer.schedule.chunks(iteration):
             state, metrics = trainer.chunk(state, first, stop)
             n, iteration = stop - first, stop
             metrics = jax.device_get(metrics)
-            _check_finite(metrics, run, trainer, iteration)
+            for m in members:
+                _check_finite(_take(metrics, m.rows), m.run, trainer, iteration)
             # The key depends on the iteration alone: a resumed run evaluates as an uninterrupted one.
             last_eval = trainer.evaluate(state, jax.random.fold_in(eval_key, iteration))
-            wall = progress.wall_before + time.time() - t_start
-            record = _record(trainer, state, metrics, last_eval, iteration, wall)
-            history.append(record)
-            logger.log(record, trainer.steps_per_iteration * iteration)
             # Stop at the first evaluation past the time budget; a later resume=true goes on.
-            out_of_time = run.time_budget_s is not None and time.time() - t_start > run.time_budget_s
-            if should_checkpoint(run, len(history), iteration, trainer.total_iterations, out_of_time):
-                meta = {"iteration": iteration, "history": history, "wall_clock_s": wall, "config_hash": config_hash}
-                checkpoint.save(run.run_dir, iteration, jax.device_get(state), meta)
+            out_of_time = lead.time_budget_s is not None and time.time() - t_start > lead.time_budget_s
+            host_state = None
+            for m in members:
+                wall = m.progress.wall_before + time.time() - t_start
+                record = _record(trainer, _take(state.agent.steps, m.rows), _take(metrics, m.rows),
+                                 _take(last_eval, m.rows), iteration, wall)
+                m.progress.history.append(record)
+                m.logger.log(record, trainer.steps_per_iteration * iteration)
+                if should_checkpoint(m.run, len(m.progress.history), iteration, trainer.total_iterations, out_of_time):
+                    host_state = jax.device_get(state) if host_state is None else host_state
+                    meta = {"iteration": iteration, "history": m.progress.history, "wall_clock_s": wall,
+                            "config_hash": m.info["config_hash"]}
+                    checkpoint.save(m.run.run_dir, iteration, _take(host_state, m.rows), meta)
             bar.set_postfix(ret=f"{record['eval_return_mean']:.3g}", refresh=False)
             bar.update(n * trainer.steps_per_iteration)
             if out_of_time:
-                print(f"time budget of {run.time_budget_s:.0f} s reached at iteration {iteration}", file=sys.stderr)
+                print(f"time budget of {lead.time_budget_s:.0f} s reached at iteration {iteration}", file=sys.stderr)
                 break
     finally:
         bar.close()
-        logger.close()
+        for m in members:
+            m.logger.close()
     if last_eval is None:  # resumed a finished run: evaluate once more
         last_eval = trainer.evaluate(state, jax.random.fold_in(eval_key, iteration))
     return state, iteration, last_eval
@@ -516,13 +546,49 @@ def summarise(run: RunSpec, trainer, info: dict, history: list[dict], last_eval:
 def train(run: RunSpec) -> Finished:
     """Run (or resume, or extend) `run` into `run.run_dir`; writes run.json, metrics.jsonl,
     checkpoints/ and results.json. RunError (nothing written) for impossible settings."""
+    return train_group([run])[0]
+
+
+def train_group(group: list[RunSpec]) -> list[Finished]:
+    """Runs whose algorithms share a learner (`arc_jax.algorithms.learner_groups`: they differ only
+    in the reward transform) as one vmapped program over (algorithm x seed); each run keeps its own
+    directory, checkpoints, metrics and results.json, with the numbers it would have alone (to float
+    noise). A group of one is a plain run."""
+    import jax
+    import jax.numpy as jnp
+
     from arc_jax import checkpoint
+    from arc_jax.algorithms import learner_groups
+    from arc_jax.loop import Trainer
     from arc_jax.sharding import place_on_devices
 
-    spec, demos, trainer, info = prepare(run)
-    state, progress = open_run(run, info, trainer)
-    state = place_on_devices(state, run.devices)
-    state, iteration, last_eval = _loop(run, trainer, state, progress, info["config_hash"])
-    results = summarise(run, trainer, info, progress.history, last_eval, iteration)
-    checkpoint.write_json_atomic(os.path.join(run.run_dir, RESULTS_FILE), results)
-    return Finished(results=results, history=progress.history, last_eval=last_eval, info=info, spec=spec, demos=demos)
+    built = [prepare(run) for run in group]
+    if learner_groups([run.config for run in group]) != [list(range(len(group)))]:
+        raise RunError(f"{[run.algo for run in group]} do not share a learner: run them apart")
+    if len(group) == 1:
+        trainer, transforms = built[0][2], [None]
+    else:
+        spec, demos, _, _ = built[0]
+        transforms = [t.transform for _, _, t, _ in built]
+        trainer = Trainer(spec, group[0].config, demos, transforms=transforms)
+    members, states, row = [], [], 0
+    for run, (_, _, _, info), transform in zip(group, built, transforms, strict=True):
+        state, progress = open_run(run, info, trainer, transform)
+        members.append(_Member(run, info, slice(row, row + len(run.seeds)), progress))
+        states.append(state)
+        row += len(run.seeds)
+    stops = {m.run.algo: m.progress.iteration for m in members}
+    if len(set(stops.values())) > 1:
+        raise RunError(f"the runs of this group stopped at different iterations {stops}: resume each with "
+                       f"`python -m experiments.run run_dir=... resume=true`, then the group again")
+    state = states[0] if len(states) == 1 else jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *states)
+    state = place_on_devices(state, group[0].devices)
+    state, iteration, last_eval = _loop(members, trainer, state)
+    out = []
+    for m, (spec, demos, _, info) in zip(members, built, strict=True):
+        evaluation = _take(last_eval, m.rows)
+        results = summarise(m.run, trainer, info, m.progress.history, evaluation, iteration)
+        checkpoint.write_json_atomic(os.path.join(m.run.run_dir, RESULTS_FILE), results)
+        out.append(Finished(results=results, history=m.progress.history, last_eval=evaluation, info=info,
+                            spec=spec, demos=demos))
+    return out

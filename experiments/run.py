@@ -31,7 +31,8 @@ from arc_jax.runs import NotFiniteError, RunSpec
 from experiments.args import UsageError, coerce, parse_value
 from experiments.report import plot_run, results_table
 
-__all__ = ["EXIT_BAD_INPUT", "EXIT_NOT_FINITE", "NotFiniteError", "RunSpec", "UsageError", "compose", "main", "train"]
+__all__ = ["EXIT_BAD_INPUT", "EXIT_NOT_FINITE", "NotFiniteError", "RunSpec", "UsageError", "compose", "main", "train",
+           "train_group"]
 
 CONF_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "conf")
 HYDRA_KEYS = (
@@ -196,12 +197,20 @@ def compose(argv: list[str]) -> RunSpec:
 # -- running ---------------------------------------------------------------------------------------
 def train(run: RunSpec) -> dict:
     """Run (or resume) `run` (arc_jax.runs.train), then the figures and table.md; returns the results."""
-    finished = runs.train(run)
-    plot_run(run.run_dir, run.env, run.algo, finished.spec.family, finished.history, finished.last_eval,
-             finished.info["expert_return_mean"], finished.demos)
-    with open(os.path.join(run.run_dir, "table.md"), "w") as f:
-        f.write(results_table([finished.results]) + "\n")
-    return finished.results
+    return train_group([run])[0]
+
+
+def train_group(group: list[RunSpec]) -> list[dict]:
+    """Runs that share a learner as one vmapped program (arc_jax.runs.train_group), then each run's
+    figures and table.md; returns each run's results."""
+    out = []
+    for run, finished in zip(group, runs.train_group(group), strict=True):
+        plot_run(run.run_dir, run.env, run.algo, finished.spec.family, finished.history, finished.last_eval,
+                 finished.info["expert_return_mean"], finished.demos)
+        with open(os.path.join(run.run_dir, "table.md"), "w") as f:
+            f.write(results_table([finished.results]) + "\n")
+        out.append(finished.results)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -4,8 +4,13 @@
 
 Each algorithm runs as `experiments.run` would, into `<out>/<algo>/`; `<out>/table.md` holds
 mean ± std over seeds per algorithm, the expert row and ranks, and `<out>/curves.png` every
-algorithm's learning curve on one plot. Other key=value arguments are
-passed to every run. A finished algorithm (results.json present) is not run again.
+algorithm's learning curve on one plot. Other key=value arguments are passed to every run. A
+finished algorithm (results.json present) is not run again.
+
+Algorithms that share a learner (`arc_jax.algorithms.learner_groups`: gail with f_max_rkl,
+arc_gail with arc_f_max_rkl, the Naive-Diff pair, when every other setting agrees) run as one
+program vmapped over (algorithm x seed), the reward transform data per member; each keeps its own
+run folder and results.json. `together=false` runs every algorithm apart.
 """
 
 from __future__ import annotations
@@ -15,10 +20,11 @@ import os
 import sys
 import time
 
-from arc_jax.runs import RESULTS_FILE, RUN_FILE
+from arc_jax.algorithms import learner_groups
+from arc_jax.runs import RESULTS_FILE, RUN_FILE, RunError
 from experiments.args import parse_value
 from experiments.report import learning_curves, load_results, paper_rank, plot_curves, results_table
-from experiments.run import EXIT_BAD_INPUT, UsageError, compose, train
+from experiments.run import EXIT_BAD_INPUT, UsageError, compose, train_group
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -37,26 +43,34 @@ def main(argv: list[str] | None = None) -> int:
     if isinstance(algos, str):
         algos = [algos]
     out = args.pop("out", os.path.join("runs", f"suite-{env}-{time.strftime('%Y%m%d-%H%M%S')}"))
+    together = parse_value(args.pop("together", "true"))
+    if not isinstance(together, bool):
+        print(f"error: together= takes true or false, got {together!r}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     rest = [f"{k}={v}" for k, v in args.items()]
     try:  # check every run's arguments before starting the first
         runs = [compose([f"env={env}", f"algo={a}", f"run_dir={os.path.join(out, a)}", *rest]) for a in algos]
     except UsageError as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    results, timing = [], {}
+    results, timing, pending = [], {}, []
     for run in runs:
         if os.path.exists(os.path.join(run.run_dir, RESULTS_FILE)):
             results.append(load_results(run.run_dir))
             continue
         if os.path.exists(os.path.join(run.run_dir, RUN_FILE)):
             run.resume = True  # a suite killed mid-run continues that run
+        pending.append(run)
+    groups = learner_groups([r.config for r in pending]) if together else [[i] for i in range(len(pending))]
+    for members in groups:
+        group = [pending[i] for i in members]
         t = time.time()
         try:
-            results.append({**train(run), "run_dir": run.run_dir})
-        except UsageError as e:
+            results += [{**r, "run_dir": run.run_dir} for run, r in zip(group, train_group(group), strict=True)]
+        except (UsageError, RunError) as e:
             print(f"error: {e}", file=sys.stderr)
             return EXIT_BAD_INPUT
-        timing[run.algo] = time.time() - t
+        timing["+".join(run.algo for run in group)] = time.time() - t
     table = results_table(sorted(results, key=paper_rank))
     os.makedirs(out, exist_ok=True)
     with open(os.path.join(out, "table.md"), "w") as f:
