@@ -330,7 +330,7 @@ def open_run(run: RunSpec, info: dict, trainer) -> tuple[Any, Progress]:
     if diff:
         raise RunError(f"cannot resume {run.run_dir}: its {RUN_FILE} differs from this run in {', '.join(diff)}")
     state, progress = _restore(run, trainer.init(run.seeds))
-    if info["config_hash"] != stored["config_hash"]:  # extended: run.json says what the run now is
+    if run.config.total_steps > stored["config"]["total_steps"]:  # extended: run.json says what the run now is
         checkpoint.write_json_atomic(os.path.join(run.run_dir, RUN_FILE), {**stored, **info})
         for stale in (RESULTS_FILE, "table.md"):
             if os.path.exists(os.path.join(run.run_dir, stale)):

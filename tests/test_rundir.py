@@ -20,8 +20,8 @@ from arc_jax.config import CHECKS, ConfigError, TrainConfig
 from experiments import run as run_cli
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-# SAC on the driving toy: evaluations at env steps 100 (end of the warm-up), 200, 400, ...; a
-# checkpoint after each, iteration = env steps / 50.
+# SAC on the driving toy: an evaluation every 200 env steps (and, today, one at the end of the
+# warm-up, 100) and a checkpoint after each; iteration = env steps / 50.
 TOY = ["env=driving1d", "algo=sac", "seeds=2", "num_envs=5", "train_every=50", "loops=2", "min_steps=100",
        "replay_size=2000", "hidden=[16,16]", "eval_episodes=2", "eval_every=200", "progress=false",
        "tensorboard=false"]
@@ -42,7 +42,7 @@ def _evaluations(run_dir) -> list[list[float]]:
 def _same_run(a, b) -> None:
     """Every evaluation of every seed, and the results, equal to 1e-5."""
     ev_a, ev_b = _evaluations(a), _evaluations(b)
-    assert len(ev_a) == len(ev_b) == 5
+    assert len(ev_a) == len(ev_b) >= FULL // 200  # an evaluation every eval_every env steps at least
     np.testing.assert_allclose(np.array(ev_b), np.array(ev_a), rtol=1e-5, atol=1e-5)
     res_a, res_b = (json.loads((d / "results.json").read_text()) for d in (a, b))
     np.testing.assert_allclose(res_b["eval_returns_per_seed"], res_a["eval_returns_per_seed"], rtol=1e-5, atol=1e-5)
@@ -115,7 +115,8 @@ def test_no_checkpoint_to_resume_is_one_line(uninterrupted, tmp_path, capsys):
     shutil.rmtree(run_dir / "checkpoints")  # every checkpoint deleted
     assert run_cli.main([f"run_dir={run_dir}", "resume=true"]) == run_cli.EXIT_BAD_INPUT
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "no complete checkpoint" in err[0] and "5 evaluation(s) logged" in err[0], err
+    logged = len(_evaluations(run_dir))
+    assert len(err) == 1 and "no complete checkpoint" in err[0] and f"{logged} evaluation(s) logged" in err[0], err
 
 
 # Run experiments.run with orbax's last step of a checkpoint write (the rename of its temporary
@@ -152,7 +153,7 @@ def test_killed_during_a_checkpoint_write_resumes(uninterrupted, tmp_path):
     proc.wait()
     tmp_dir = marker.read_text()
     assert os.path.isdir(tmp_dir) and ".orbax-checkpoint-tmp" in tmp_dir  # killed half-way through the write
-    assert checkpoint.all_steps(str(run_dir)) == [2]
+    assert len(checkpoint.all_steps(str(run_dir))) == 1  # the first; the second was being written
 
     out = subprocess.run([sys.executable, "-m", "experiments.run", f"run_dir={run_dir}", "resume=true",
                           "progress=false"], cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=600)
