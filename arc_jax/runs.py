@@ -574,6 +574,8 @@ def train_group(group: list[RunSpec]) -> list[Finished]:
     members, states, row = [], [], 0
     for run, (_, _, _, info), transform in zip(group, built, transforms, strict=True):
         state, progress = open_run(run, info, trainer, transform)
+        if transform is not None:  # this group's order decides the member's transform, not a checkpoint's
+            state = state.replace(reward_id=jnp.full_like(state.reward_id, trainer.transforms.index(transform)))
         members.append(_Member(run, info, slice(row, row + len(run.seeds)), progress))
         states.append(state)
         row += len(run.seeds)

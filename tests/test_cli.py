@@ -12,6 +12,7 @@ import time
 import numpy as np
 import pytest
 
+from arc_jax.runs import read_metrics
 from experiments import action_profile as action_profile_cli
 from experiments import report
 from experiments import run as run_cli
@@ -244,9 +245,16 @@ def test_nan_stops_the_run_naming_seed_and_step_and_keeps_the_checkpoint(tmp_pat
 
 def test_suite_and_table(tmp_path, capsys):
     out = tmp_path / "suite"
-    args = ["env=driving1d", "algos=[bc,gail]", "seeds=2", f"out={out}", "total_steps=200", "eval_every=100",
-            *TOY[1:]]
+    args = ["env=driving1d", "algos=[bc,gail,f_max_rkl]", "seeds=2", f"out={out}", "total_steps=200",
+            "eval_every=100", *TOY[1:]]
     assert suite_cli.main(args) == 0
+    assert '"gail+f_max_rkl"' in capsys.readouterr().out  # the pair ran as one program
+    # ... with the numbers of f_max_rkl run alone (two training iterations: round-off stays small)
+    alone = tmp_path / "alone"
+    assert run_cli.main([*TOY, "algo=f_max_rkl", "seeds=2", "total_steps=200", "eval_every=100",
+                         f"run_dir={alone}"]) == 0
+    together = [r["eval_returns_per_seed"] for r in read_metrics(str(out / "f_max_rkl"))]
+    np.testing.assert_allclose(together, [r["eval_returns_per_seed"] for r in read_metrics(str(alone))], rtol=1e-3)
     table = (out / "table.md").read_text()
     assert (out / "curves.png").stat().st_size > 0
     assert "| expert |" in table and "| gail |" in table and "| bc |" in table

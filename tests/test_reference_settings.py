@@ -128,8 +128,8 @@ def test_policy_warmup_acts_with_the_policy(random_warmup, driving_spec, toy_dem
     trainer = Trainer(driving_spec, cfg, toy_demos)
     state = trainer.init(seeds=[0])
     state = state.replace(agent=state.agent.replace(actor_params=_constant_policy(state.agent.actor_params, 0.3)))
-    assert trainer.plan()[0][0] == "warmup"
-    state, _ = trainer.chunk(state, iterations=1, mode="warmup")
+    assert trainer.schedule.warmup_iterations >= 1
+    state, _ = trainer.chunk(state, 0, 1)  # the first warm-up iteration
     actions = np.asarray(state.buffer.data.action[0, : cfg.train_every])
     assert int(state.buffer.size[0]) == cfg.train_every
     if random_warmup:  # uniform in [-1, 1]
@@ -173,7 +173,7 @@ def test_reference_bc_trains_in_order(driving_spec, toy_demos):
     cfg = TrainConfig("bc", **dict(TOY_SETTINGS, bc_style="reference", bc_batch_size=8, total_steps=4, eval_every=4))
     trainer = Trainer(driving_spec, cfg, toy_demos)
     state = trainer.init(seeds=[0])
-    state, metrics = trainer.chunk(state, iterations=4, mode="bc")
+    state, metrics = trainer.chunk(state, 0, 4)
     assert int(state.iterations[0]) == 4 and np.isfinite(np.asarray(metrics["bc_loss"])).all()
     with pytest.raises(ValueError, match="bc_batch_size"):
         Trainer(driving_spec, cfg.replace(bc_batch_size=10**6), toy_demos)
