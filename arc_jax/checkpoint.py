@@ -14,6 +14,14 @@ previous one is tried.
 The state saved is everything that changes: all parameters and target parameters, optimizer
 states, discriminator and its batch-norm statistics, the replay buffer, env states, rng,
 normaliser and counters, for every seed.
+
+Over several processes (`arc_jax.distributed`) the state's leaves are global arrays: orbax's
+CheckpointManager, created and called by every process, writes each process's shards and restores
+them into the target's shardings (the same process and device count). Process 0 alone writes the
+sidecars (the manifest covers every process's files: orbax finishes a step only once all have
+written) and removes old or damaged steps; every process then waits for it. On restore every process
+checks the files and takes the same decisions. The run directory must be on a file system every
+process sees.
 """
 
 from __future__ import annotations
@@ -107,28 +115,55 @@ def _remove(run_dir: str, step: int) -> None:
     shutil.rmtree(os.path.join(_folder(run_dir), str(step)), ignore_errors=True)
 
 
+def _global(tree) -> bool:
+    """Whether `tree` holds arrays spread over several processes (then every process saves its part)."""
+    return any(isinstance(x, jax.Array) and not x.is_fully_addressable for x in jax.tree_util.tree_leaves(tree))
+
+
+def _writer() -> bool:
+    """The process that writes sidecars and removes steps: process 0 (or the only one)."""
+    return jax.process_index() == 0
+
+
 def save(run_dir: str, step: int, state, meta: dict, keep: int = KEEP) -> None:
-    """Save `state` (any pytree of arrays) as checkpoint `step`, then its sidecar; keep the newest `keep`."""
+    """Save `state` (any pytree of arrays) as checkpoint `step`, then its sidecar; keep the newest `keep`.
+
+    Over several processes every process calls this with the same global `state`."""
+    from arc_jax.distributed import barrier
+
+    if not _global(state):
+        state = jax.device_get(state)
     payload, _, _, paths = _flat(state)
-    if os.path.isdir(os.path.join(_folder(run_dir), str(step))):
+    if _writer() and os.path.isdir(os.path.join(_folder(run_dir), str(step))):
         _remove(run_dir, step)  # an incomplete folder of a killed run at this step
+    barrier("checkpoint-cleared")
     with _manager(run_dir) as manager:
         manager.save(step, args=ocp.args.StandardSave(payload))
         manager.wait_until_finished()
-    files = _file_manifest(os.path.join(_folder(run_dir), str(step)))
-    write_json_atomic(_meta_path(run_dir, step), {"step": step, **meta, "leaf_paths": paths, "files": files})
-    complete = all_steps(run_dir)
-    for s in step_folders(run_dir):
-        if len(complete) > keep and s < complete[-keep]:
-            _remove(run_dir, s)
+    if _writer():
+        files = _file_manifest(os.path.join(_folder(run_dir), str(step)))
+        write_json_atomic(_meta_path(run_dir, step), {"step": step, **meta, "leaf_paths": paths, "files": files})
+        complete = all_steps(run_dir)
+        for s in step_folders(run_dir):
+            if len(complete) > keep and s < complete[-keep]:
+                _remove(run_dir, s)
+    barrier("checkpoint-saved")  # every process sees the sidecar and the rotation
 
 
 def discard_after(run_dir: str, step: int | None) -> None:
     """Remove every checkpoint newer than `step` (None: all) and orbax's unfinished temporary folders:
-    a resumed run writes those steps again."""
+    a resumed run writes those steps again. Over several processes, process 0 removes and every
+    process waits for it."""
+    from arc_jax.distributed import barrier
+
     folder = _folder(run_dir)
-    if not os.path.isdir(folder):
-        return
+    if _writer() and os.path.isdir(folder):
+        _discard_after(run_dir, step)
+    barrier("checkpoints-discarded")
+
+
+def _discard_after(run_dir: str, step: int | None) -> None:
+    folder = _folder(run_dir)
     for s in step_folders(run_dir):
         if step is None or s > step:
             _remove(run_dir, s)
@@ -200,7 +235,10 @@ def _restore_one(run_dir: str, step: int, target):
         raise CheckpointError(f"orbax cannot read {step_dir}: {reason}") from e
     finally:
         absl_logger.setLevel(level)
-    full = [restored[str(i)] if str(i) in payload else np.zeros(np.shape(x), np.asarray(x).dtype)
+    # Zero-size leaves were not saved; a global one is taken from the target as it is (it holds no values).
+    full = [restored[str(i)] if str(i) in payload
+            else x if isinstance(x, jax.Array) and not x.is_fully_addressable
+            else np.zeros(np.shape(x), np.asarray(x).dtype)
             for i, x in enumerate(leaves)]
     return jax.tree_util.tree_unflatten(treedef, full), meta
 

@@ -10,6 +10,11 @@
 anything, then alternates compiled chunks with evaluations, logs each evaluation, checkpoints (the
 policy is `should_checkpoint`) and writes the results. A resume takes every setting from run.json
 (`resume_spec`); only `total_steps` may grow, which extends the run.
+
+Over several processes (`distributed=true`, `arc_jax.distributed`) every process runs `train` on its
+part of the global state; every check is made by every process, process 0 alone writes (run.json,
+metrics, TensorBoard, results; checkpoints are written together through orbax), and every host-side
+decision (finite, time budget) is taken on values gathered to every process.
 """
 
 from __future__ import annotations
@@ -298,13 +303,15 @@ def append_metrics(run_dir: str, record: dict) -> None:
 
 
 def _create(run: RunSpec, info: dict) -> None:
-    from arc_jax import checkpoint
+    from arc_jax import checkpoint, distributed
 
     if os.path.exists(os.path.join(run.run_dir, RUN_FILE)):
         raise RunError(f"{run.run_dir} already holds a run; pass resume=true to continue it or another run_dir")
-    os.makedirs(run.run_dir, exist_ok=True)
-    checkpoint.write_json_atomic(os.path.join(run.run_dir, RUN_FILE), info)
-    write_metrics(run.run_dir, [])
+    distributed.barrier("run-dir-checked")  # every process has checked before process 0 writes
+    if distributed.is_writer():
+        os.makedirs(run.run_dir, exist_ok=True)
+        checkpoint.write_json_atomic(os.path.join(run.run_dir, RUN_FILE), info)
+        write_metrics(run.run_dir, [])
 
 
 def _restore(run: RunSpec, state) -> tuple[Any, Progress]:
@@ -335,19 +342,24 @@ def _restore(run: RunSpec, state) -> tuple[Any, Progress]:
 
 def open_run(run: RunSpec, info: dict, trainer) -> tuple[Any, Progress]:
     """Create the run directory, or reopen it to resume: the state to go on from and the progress.
-    The directory is checked before the state is built (compiled)."""
-    from arc_jax import checkpoint
+    The directory is checked before the state is built (compiled). Over several processes the state
+    is global, each process holding its part (`arc_jax.distributed.init_state`)."""
+    from arc_jax import checkpoint, distributed
 
     if not run.resume:
         _create(run, info)
-        return trainer.init(run.seeds), Progress()
+        return distributed.init_state(trainer, run.seeds, run.devices), Progress()
     if not os.path.exists(os.path.join(run.run_dir, RUN_FILE)):
         raise RunError(f"resume=true but {run.run_dir} holds no run to resume (no {RUN_FILE})")
     stored = read_run_info(run.run_dir)
     diff = differences(stored, info, run.run_dir)
     if diff:
         raise RunError(f"cannot resume {run.run_dir}: its {RUN_FILE} differs from this run in {', '.join(diff)}")
-    state, progress = _restore(run, trainer.init(run.seeds))
+    # _restore ends at a point every process passes (orbax's restore or checkpoint.discard_after):
+    # every process has read run.json and metrics.jsonl before process 0 rewrites them below.
+    state, progress = _restore(run, distributed.init_state(trainer, run.seeds, run.devices))
+    if not distributed.is_writer():
+        return state, progress
     if info["config_hash"] != stored["config_hash"]:  # extended: run.json says what the run now is
         checkpoint.write_json_atomic(os.path.join(run.run_dir, RUN_FILE), {**stored, **info})
         for stale in (RESULTS_FILE, "table.md"):
@@ -376,11 +388,13 @@ def device_description() -> str:
 def _record(trainer, state, metrics: dict, ev: dict, iteration: int, wall: float) -> dict:
     import numpy as np
 
+    from arc_jax import distributed
+
     per_seed = np.asarray(ev["returns"]).mean(axis=1)
     return {
         "iteration": iteration,
         "env_steps": int(iteration * trainer.steps_per_iteration) if trainer.algo.learner != "bc" else 0,
-        "gradient_steps": int(np.asarray(state.agent.steps)[0]),
+        "gradient_steps": int(np.asarray(distributed.fetch(state.agent.steps))[0]),
         "eval_return_mean": float(per_seed.mean()),
         "eval_return_std": float(per_seed.std()),
         "eval_returns_per_seed": per_seed.tolist(),
@@ -408,28 +422,34 @@ def _check_finite(metrics: dict, run: RunSpec, trainer, iteration: int) -> None:
 def _progress_bar(run: RunSpec, trainer, start_iteration: int):
     from tqdm import tqdm
 
+    from arc_jax import distributed
+
     return tqdm(
         total=trainer.total_iterations * trainer.steps_per_iteration,
         initial=start_iteration * trainer.steps_per_iteration,
         unit="grad step" if trainer.algo.learner == "bc" else "env step",
         unit_scale=True,
         desc=f"{run.env} {run.algo} x{len(run.seeds)}",
-        disable=not run.progress,
+        disable=not run.progress or not distributed.is_writer(),  # one bar: process 0's
         dynamic_ncols=True,
     )
 
 
 class _Logger:
-    """metrics.jsonl, and TensorBoard when asked for."""
+    """metrics.jsonl, and TensorBoard when asked for; over several processes, process 0's only."""
 
     def __init__(self, run: RunSpec):
-        self.run_dir, self.writer = run.run_dir, None
-        if run.tensorboard:
+        from arc_jax import distributed
+
+        self.run_dir, self.writer, self.active = run.run_dir, None, distributed.is_writer()
+        if run.tensorboard and self.active:
             from tensorboardX import SummaryWriter
 
             self.writer = SummaryWriter(os.path.join(run.run_dir, "tb"))
 
     def log(self, record: dict, step: int) -> None:
+        if not self.active:
+            return
         append_metrics(self.run_dir, record)
         if self.writer is not None:
             for k, v in record.items():
@@ -446,7 +466,7 @@ def _loop(run: RunSpec, trainer, state, progress: Progress, config_hash: str):
     Returns (state, iteration, the last evaluation or None)."""
     import jax
 
-    from arc_jax import checkpoint
+    from arc_jax import checkpoint, distributed
 
     eval_key = jax.random.PRNGKey(run.eval_seed)
     history, iteration, last_eval = progress.history, progress.iteration, None
@@ -455,19 +475,20 @@ def _loop(run: RunSpec, trainer, state, progress: Progress, config_hash: str):
         for first, stop in trainer.schedule.chunks(iteration):
             state, metrics = trainer.chunk(state, first, stop)
             n, iteration = stop - first, stop
-            metrics = jax.device_get(metrics)
+            metrics = distributed.fetch(metrics)  # every process gets every seed's metrics
             _check_finite(metrics, run, trainer, iteration)
             # The key depends on the iteration alone: a resumed run evaluates as an uninterrupted one.
-            last_eval = trainer.evaluate(state, jax.random.fold_in(eval_key, iteration))
+            last_eval = distributed.evaluate(trainer, state, jax.random.fold_in(eval_key, iteration))
             wall = progress.wall_before + time.time() - t_start
             record = _record(trainer, state, metrics, last_eval, iteration, wall)
             history.append(record)
             logger.log(record, trainer.steps_per_iteration * iteration)
             # Stop at the first evaluation past the time budget; a later resume=true goes on.
             out_of_time = run.time_budget_s is not None and time.time() - t_start > run.time_budget_s
+            out_of_time = distributed.any_process(out_of_time)  # one decision for every process
             if should_checkpoint(run, len(history), iteration, trainer.total_iterations, out_of_time):
                 meta = {"iteration": iteration, "history": history, "wall_clock_s": wall, "config_hash": config_hash}
-                checkpoint.save(run.run_dir, iteration, jax.device_get(state), meta)
+                checkpoint.save(run.run_dir, iteration, state, meta)  # fetches a one-process state
             bar.set_postfix(ret=f"{record['eval_return_mean']:.3g}", refresh=False)
             bar.update(n * trainer.steps_per_iteration)
             if out_of_time:
@@ -477,7 +498,7 @@ def _loop(run: RunSpec, trainer, state, progress: Progress, config_hash: str):
         bar.close()
         logger.close()
     if last_eval is None:  # resumed a finished run: evaluate once more
-        last_eval = trainer.evaluate(state, jax.random.fold_in(eval_key, iteration))
+        last_eval = distributed.evaluate(trainer, state, jax.random.fold_in(eval_key, iteration))
     return state, iteration, last_eval
 
 
@@ -516,7 +537,7 @@ def summarise(run: RunSpec, trainer, info: dict, history: list[dict], last_eval:
 def train(run: RunSpec) -> Finished:
     """Run (or resume, or extend) `run` into `run.run_dir`; writes run.json, metrics.jsonl,
     checkpoints/ and results.json. RunError (nothing written) for impossible settings."""
-    from arc_jax import checkpoint
+    from arc_jax import checkpoint, distributed
     from arc_jax.sharding import place_on_devices
 
     spec, demos, trainer, info = prepare(run)
@@ -524,5 +545,6 @@ def train(run: RunSpec) -> Finished:
     state = place_on_devices(state, run.devices)
     state, iteration, last_eval = _loop(run, trainer, state, progress, info["config_hash"])
     results = summarise(run, trainer, info, progress.history, last_eval, iteration)
-    checkpoint.write_json_atomic(os.path.join(run.run_dir, RESULTS_FILE), results)
+    if distributed.is_writer():
+        checkpoint.write_json_atomic(os.path.join(run.run_dir, RESULTS_FILE), results)
     return Finished(results=results, history=progress.history, last_eval=last_eval, info=info, spec=spec, demos=demos)

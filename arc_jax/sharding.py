@@ -3,8 +3,8 @@
 The training functions are unchanged: they are `jit(vmap(...))` over the leading seed axis, so
 placing the state with a NamedSharding over that axis lets XLA partition every chunk across the
 devices, each device running its own seeds with no communication. Results are gathered by
-`jax.device_get` exactly as on one device. Over several hosts, call `jax.distributed.initialize()`
-first; `jax.devices()` then lists every host's devices and the same code path applies.
+`jax.device_get` exactly as on one device. Over several processes (hosts), `arc_jax.distributed`
+builds the same two layouts over every process's devices, each process feeding only its part.
 """
 
 from __future__ import annotations
@@ -40,6 +40,8 @@ def place_on_devices(state, devices=1):
     (axis 1, [seeds, num_envs, ...]) are sharded and everything else is replicated; XLA then
     steps each device's envs locally and gathers their transitions into the replicated buffer.
     """
+    if any(isinstance(x, jax.Array) and not x.is_fully_addressable for x in jax.tree_util.tree_leaves(state)):
+        return state  # a multi-process job's global state, placed by arc_jax.distributed.init_state
     devs = resolve_devices(devices)
     if len(devs) == 1:
         return jax.device_put(state, devs[0])

@@ -15,6 +15,10 @@ the command line gives must agree with it, except `total_steps`, which may grow 
 extended). The run directory itself is written by `arc_jax.runs`: run.json, metrics.jsonl, tb/
 (TensorBoard), checkpoints/, results.json; this command adds curves.png, actions.png (Fetch tasks)
 and table.md.
+
+`distributed=true` (with `coordinator=`, `num_processes=`, `process_id=` outside a cluster JAX
+detects) makes this process one of a multi-process job (`arc_jax.distributed`, docs/SCALING.md):
+those settings are taken out of the arguments and the job joined before anything else.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ import time
 
 import yaml
 
-from arc_jax import runs
+from arc_jax import distributed, runs
 from arc_jax.runs import NotFiniteError, RunSpec
 from experiments.args import UsageError, coerce, parse_value
 from experiments.report import plot_run, results_table
@@ -197,6 +201,8 @@ def compose(argv: list[str]) -> RunSpec:
 def train(run: RunSpec) -> dict:
     """Run (or resume) `run` (arc_jax.runs.train), then the figures and table.md; returns the results."""
     finished = runs.train(run)
+    if not distributed.is_writer():  # several processes: process 0 writes
+        return finished.results
     plot_run(run.run_dir, run.env, run.algo, finished.spec.family, finished.history, finished.last_eval,
              finished.info["expert_return_mean"], finished.demos)
     with open(os.path.join(run.run_dir, "table.md"), "w") as f:
@@ -211,9 +217,10 @@ def main(argv: list[str] | None = None) -> int:
               "see experiments/conf/ and the README for the paper's settings", file=sys.stderr)
         argv = list(QUICK_DEFAULT)
     try:
+        argv = distributed.join_from_argv(argv)  # distributed=true ...: join the job before anything else
         run = compose(argv)
         results = train(run)
-    except UsageError as e:
+    except (UsageError, distributed.SettingError) as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except NotFiniteError as e:
