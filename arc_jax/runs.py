@@ -10,6 +10,11 @@
 anything, then alternates compiled chunks with evaluations, logs each evaluation, checkpoints (the
 policy is `should_checkpoint`) and writes the results. A resume takes every setting from run.json
 (`resume_spec`); only `total_steps` may grow, which extends the run.
+
+Over several processes (`distributed=true`, `arc_jax.distributed`) every process runs `train` on its
+part of the global state; every check is made by every process, process 0 alone writes (run.json,
+metrics, TensorBoard, results; checkpoints are written together through orbax), and every host-side
+decision (finite, time budget) is taken on values gathered to every process.
 """
 
 from __future__ import annotations
@@ -298,13 +303,15 @@ def append_metrics(run_dir: str, record: dict) -> None:
 
 
 def _create(run: RunSpec, info: dict) -> None:
-    from arc_jax import checkpoint
+    from arc_jax import checkpoint, distributed
 
     if os.path.exists(os.path.join(run.run_dir, RUN_FILE)):
         raise RunError(f"{run.run_dir} already holds a run; pass resume=true to continue it or another run_dir")
-    os.makedirs(run.run_dir, exist_ok=True)
-    checkpoint.write_json_atomic(os.path.join(run.run_dir, RUN_FILE), info)
-    write_metrics(run.run_dir, [])
+    distributed.barrier("run-dir-checked")  # every process has checked before process 0 writes
+    if distributed.is_writer():
+        os.makedirs(run.run_dir, exist_ok=True)
+        checkpoint.write_json_atomic(os.path.join(run.run_dir, RUN_FILE), info)
+        write_metrics(run.run_dir, [])
 
 
 def _restore(run: RunSpec, state) -> tuple[Any, Progress]:
@@ -336,20 +343,25 @@ def _restore(run: RunSpec, state) -> tuple[Any, Progress]:
 def open_run(run: RunSpec, info: dict, trainer, transform: str | None = None) -> tuple[Any, Progress]:
     """Create the run directory, or reopen it to resume: the state to go on from and the progress.
     The directory is checked before the state is built (compiled). transform: this run's reward
-    transform in a group's trainer (None: the trainer's own)."""
-    from arc_jax import checkpoint
+    transform in a group's trainer (None: the trainer's own). Over several processes the state is
+    global, each process holding its part (`arc_jax.distributed.init_state`)."""
+    from arc_jax import checkpoint, distributed
 
     transforms = None if transform is None else [transform] * len(run.seeds)
     if not run.resume:
         _create(run, info)
-        return trainer.init(run.seeds, transforms), Progress()
+        return distributed.init_state(trainer, run.seeds, run.devices, transforms), Progress()
     if not os.path.exists(os.path.join(run.run_dir, RUN_FILE)):
         raise RunError(f"resume=true but {run.run_dir} holds no run to resume (no {RUN_FILE})")
     stored = read_run_info(run.run_dir)
     diff = differences(stored, info, run.run_dir)
     if diff:
         raise RunError(f"cannot resume {run.run_dir}: its {RUN_FILE} differs from this run in {', '.join(diff)}")
-    state, progress = _restore(run, trainer.init(run.seeds, transforms))
+    # _restore ends at a point every process passes (orbax's restore or checkpoint.discard_after):
+    # every process has read run.json and metrics.jsonl before process 0 rewrites them below.
+    state, progress = _restore(run, distributed.init_state(trainer, run.seeds, run.devices, transforms))
+    if not distributed.is_writer():
+        return state, progress
     if run.config.total_steps > stored["config"]["total_steps"]:  # extended: run.json says what the run now is
         checkpoint.write_json_atomic(os.path.join(run.run_dir, RUN_FILE), {**stored, **info})
         for stale in (RESULTS_FILE, "table.md"):
@@ -378,11 +390,13 @@ def device_description() -> str:
 def _record(trainer, agent_steps, metrics: dict, ev: dict, iteration: int, wall: float) -> dict:
     import numpy as np
 
+    from arc_jax import distributed
+
     per_seed = np.asarray(ev["returns"]).mean(axis=1)
     return {
         "iteration": iteration,
         "env_steps": int(iteration * trainer.steps_per_iteration) if trainer.algo.learner != "bc" else 0,
-        "gradient_steps": int(np.asarray(agent_steps)[0]),
+        "gradient_steps": int(np.asarray(distributed.fetch(agent_steps))[0]),
         "eval_return_mean": float(per_seed.mean()),
         "eval_return_std": float(per_seed.std()),
         "eval_returns_per_seed": per_seed.tolist(),
@@ -410,28 +424,34 @@ def _check_finite(metrics: dict, run: RunSpec, trainer, iteration: int) -> None:
 def _progress_bar(run: RunSpec, algos: list[str], trainer, start_iteration: int):
     from tqdm import tqdm
 
+    from arc_jax import distributed
+
     return tqdm(
         total=trainer.total_iterations * trainer.steps_per_iteration,
         initial=start_iteration * trainer.steps_per_iteration,
         unit="grad step" if trainer.algo.learner == "bc" else "env step",
         unit_scale=True,
         desc=f"{run.env} {'+'.join(algos)} x{len(run.seeds)}",
-        disable=not run.progress,
+        disable=not run.progress or not distributed.is_writer(),  # one bar: process 0's
         dynamic_ncols=True,
     )
 
 
 class _Logger:
-    """metrics.jsonl, and TensorBoard when asked for."""
+    """metrics.jsonl, and TensorBoard when asked for; over several processes, process 0's only."""
 
     def __init__(self, run: RunSpec):
-        self.run_dir, self.writer = run.run_dir, None
-        if run.tensorboard:
+        from arc_jax import distributed
+
+        self.run_dir, self.writer, self.active = run.run_dir, None, distributed.is_writer()
+        if run.tensorboard and self.active:
             from tensorboardX import SummaryWriter
 
             self.writer = SummaryWriter(os.path.join(run.run_dir, "tb"))
 
     def log(self, record: dict, step: int) -> None:
+        if not self.active:
+            return
         append_metrics(self.run_dir, record)
         if self.writer is not None:
             for k, v in record.items():
@@ -445,19 +465,20 @@ class _Logger:
 
 @dataclass
 class _Member:
-    """One run of a group: its spec, run.json contents, rows of the group's state, and progress."""
+    """One run of a group: its spec, run.json contents, rows of the group's state (None: a group of
+    one, the whole state), and progress."""
 
     run: RunSpec
     info: dict
-    rows: slice
+    rows: slice | None
     progress: Progress
     logger: _Logger | None = None
 
+    def take(self, tree):
+        """This run's rows of a pytree with a leading [members] axis."""
+        import jax
 
-def _take(tree, rows: slice):
-    import jax
-
-    return jax.tree_util.tree_map(lambda x: x[rows], tree)
+        return tree if self.rows is None else jax.tree_util.tree_map(lambda x: x[self.rows], tree)
 
 
 def _loop(members: list[_Member], trainer, state):
@@ -466,7 +487,7 @@ def _loop(members: list[_Member], trainer, state):
     evaluation of every member or None)."""
     import jax
 
-    from arc_jax import checkpoint
+    from arc_jax import checkpoint, distributed
 
     lead = members[0].run
     eval_key = jax.random.PRNGKey(lead.eval_seed)
@@ -478,25 +499,29 @@ def _loop(members: list[_Member], trainer, state):
         for first, stop in trainer.schedule.chunks(iteration):
             state, metrics = trainer.chunk(state, first, stop)
             n, iteration = stop - first, stop
-            metrics = jax.device_get(metrics)
+            metrics = distributed.fetch(metrics)  # every process gets every seed's metrics
             for m in members:
-                _check_finite(_take(metrics, m.rows), m.run, trainer, iteration)
+                _check_finite(m.take(metrics), m.run, trainer, iteration)
             # The key depends on the iteration alone: a resumed run evaluates as an uninterrupted one.
-            last_eval = trainer.evaluate(state, jax.random.fold_in(eval_key, iteration))
+            last_eval = distributed.evaluate(trainer, state, jax.random.fold_in(eval_key, iteration))
             # Stop at the first evaluation past the time budget; a later resume=true goes on.
             out_of_time = lead.time_budget_s is not None and time.time() - t_start > lead.time_budget_s
+            out_of_time = distributed.any_process(out_of_time)  # one decision for every process
             host_state = None
             for m in members:
                 wall = m.progress.wall_before + time.time() - t_start
-                record = _record(trainer, _take(state.agent.steps, m.rows), _take(metrics, m.rows),
-                                 _take(last_eval, m.rows), iteration, wall)
+                record = _record(trainer, m.take(state.agent.steps), m.take(metrics), m.take(last_eval), iteration,
+                                 wall)
                 m.progress.history.append(record)
                 m.logger.log(record, trainer.steps_per_iteration * iteration)
                 if should_checkpoint(m.run, len(m.progress.history), iteration, trainer.total_iterations, out_of_time):
-                    host_state = jax.device_get(state) if host_state is None else host_state
                     meta = {"iteration": iteration, "history": m.progress.history, "wall_clock_s": wall,
                             "config_hash": m.info["config_hash"]}
-                    checkpoint.save(m.run.run_dir, iteration, _take(host_state, m.rows), meta)
+                    if m.rows is None:  # the whole state (global over several processes: checkpoint.save fetches)
+                        checkpoint.save(m.run.run_dir, iteration, state, meta)
+                        continue
+                    host_state = jax.device_get(state) if host_state is None else host_state
+                    checkpoint.save(m.run.run_dir, iteration, m.take(host_state), meta)
             bar.set_postfix(ret=f"{record['eval_return_mean']:.3g}", refresh=False)
             bar.update(n * trainer.steps_per_iteration)
             if out_of_time:
@@ -507,7 +532,7 @@ def _loop(members: list[_Member], trainer, state):
         for m in members:
             m.logger.close()
     if last_eval is None:  # resumed a finished run: evaluate once more
-        last_eval = trainer.evaluate(state, jax.random.fold_in(eval_key, iteration))
+        last_eval = distributed.evaluate(trainer, state, jax.random.fold_in(eval_key, iteration))
     return state, iteration, last_eval
 
 
@@ -557,7 +582,7 @@ def train_group(group: list[RunSpec]) -> list[Finished]:
     import jax
     import jax.numpy as jnp
 
-    from arc_jax import checkpoint
+    from arc_jax import checkpoint, distributed
     from arc_jax.algorithms import learner_groups
     from arc_jax.loop import Trainer
     from arc_jax.sharding import place_on_devices
@@ -576,7 +601,8 @@ def train_group(group: list[RunSpec]) -> list[Finished]:
         state, progress = open_run(run, info, trainer, transform)
         if transform is not None:  # this group's order decides the member's transform, not a checkpoint's
             state = state.replace(reward_id=jnp.full_like(state.reward_id, trainer.transforms.index(transform)))
-        members.append(_Member(run, info, slice(row, row + len(run.seeds)), progress))
+        rows = None if len(group) == 1 else slice(row, row + len(run.seeds))
+        members.append(_Member(run, info, rows, progress))
         states.append(state)
         row += len(run.seeds)
     stops = {m.run.algo: m.progress.iteration for m in members}
@@ -588,9 +614,10 @@ def train_group(group: list[RunSpec]) -> list[Finished]:
     state, iteration, last_eval = _loop(members, trainer, state)
     out = []
     for m, (spec, demos, _, info) in zip(members, built, strict=True):
-        evaluation = _take(last_eval, m.rows)
+        evaluation = m.take(last_eval)
         results = summarise(m.run, trainer, info, m.progress.history, evaluation, iteration)
-        checkpoint.write_json_atomic(os.path.join(m.run.run_dir, RESULTS_FILE), results)
+        if distributed.is_writer():
+            checkpoint.write_json_atomic(os.path.join(m.run.run_dir, RESULTS_FILE), results)
         out.append(Finished(results=results, history=m.progress.history, last_eval=evaluation, info=info,
                             spec=spec, demos=demos))
     return out
