@@ -161,17 +161,20 @@ def test_algorithm_table_decides_reward_differentiation(algo, critic, differenti
     assert trainer.agent.config.critic == critic
     assert trainer.agent.config.differentiates_reward is differentiates
     assert trainer.transform == get_algorithm(algo).transform
-    # The actor update with two different discriminators: identical for SAC, different otherwise.
+    # SARC and Naive-Diff: the actor update with two different discriminators differs. SAC: the
+    # reward enters as a constant at the stored pairs, the update equal to one on that stored reward.
     disc_a = trainer.disc.init(jax.random.PRNGKey(0), 2)
     disc_b = trainer.disc.init(jax.random.PRNGKey(1), 2)
     agent = _sgd_agent(critic)
     state = agent.init(jax.random.PRNGKey(0))
     obs = jnp.linspace(0.0, 1.0, 16)[:, None]
     batch = Transition(obs, jnp.full((16, 1), 0.1), jnp.zeros(16), obs, jnp.zeros(16))
-    after = [
-        agent.update(state, batch, trainer.disc.reward_fn(d, trainer.transform, 1.0), jax.random.PRNGKey(3))[0]
-        for d in (disc_a, disc_b)
-    ]
+    reward_a, reward_b = (trainer.disc.reward_fn(d, trainer.transform, 1.0) for d in (disc_a, disc_b))
+    if differentiates:
+        inputs = [(batch, reward_a), (batch, reward_b)]
+    else:
+        inputs = [(batch, reward_a), (batch.replace(reward=reward_a(batch.obs, batch.action)), None)]
+    after = [agent.update(state, b, r, jax.random.PRNGKey(3))[0] for b, r in inputs]
     diff = max(float(jnp.max(jnp.abs(x - y))) for x, y in
                zip(jax.tree.leaves(after[0].actor_params), jax.tree.leaves(after[1].actor_params), strict=True))
     assert (diff > 1e-4) if differentiates else (diff == 0.0), diff

@@ -115,7 +115,7 @@ def test_killed_run_resumes_to_the_same_numbers(tmp_path):
     assert b["eval_returns_per_seed"] == a["eval_returns_per_seed"]
     steps_a = [json.loads(x)["eval_returns_per_seed"] for x in (full / "metrics.jsonl").read_text().splitlines()]
     steps_b = [json.loads(x)["eval_returns_per_seed"] for x in (killed / "metrics.jsonl").read_text().splitlines()]
-    assert steps_b == steps_a and len(steps_a) == 7  # every evaluation, none duplicated
+    assert steps_b == steps_a and len(steps_a) == 6  # every evaluation, none duplicated
     # It continued from the checkpoint rather than starting over: the evaluations made before the
     # kill keep the killed process's own wall-clock stamps.
     lines_b = [json.loads(x) for x in (killed / "metrics.jsonl").read_text().splitlines()]

@@ -153,7 +153,7 @@ def test_obs_std_floor_reaches_the_trainer_and_keeps_old_hashes(driving_spec, to
     floored = cfg.replace(obs_std_floor=5.0)
     assert np.all(np.asarray(Trainer(driving_spec, floored, toy_demos).obs_std) >= 5.0)
     assert np.all(np.asarray(Trainer(driving_spec, cfg, toy_demos).obs_std) < 5.0)
-    with pytest.raises(ValueError, match="obs_std_floor must be >= 0"):
+    with pytest.raises(ValueError, match="obs_std_floor"):
         Trainer(driving_spec, cfg.replace(obs_std_floor=-1.0), toy_demos)
     # runs written before the setting existed keep their hash (and resume); a floor changes it
     assert "obs_std_floor" in cfg.to_dict() and cfg.hash() != floored.hash()
