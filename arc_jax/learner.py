@@ -2,7 +2,8 @@
 
 One immutable `AgentState`; `Agent.update(state, batch, reward_fn, key)` is one agent step:
 `critic_steps` critic steps on the batch, one actor step, an optional temperature step, then
-Polyak averaging of the target critics. `Agent.bc_update` is behaviour cloning's step on the same
+Polyak averaging of the target critics (the parts are the module functions `critic_steps`,
+`actor_step` and `alpha_step`). `Agent.bc_update` is behaviour cloning's step on the same
 actor. The three variants differ only in `AgentConfig.critic`, and `Agent.rewards` is the one
 place where that decides how the reward enters:
 
@@ -139,44 +140,17 @@ class Agent:
         alpha = jnp.exp(state.log_alpha)
         k_critic, k_actor = jax.random.split(key)
         metrics = {}
-
         if cfg.critic != "none":
-            state, critic_metrics = self._critic_steps(state, batch, reward_fn, alpha, k_critic)
+            state, critic_metrics = critic_steps(self, state, batch, reward_fn, alpha, k_critic)
             metrics.update(critic_metrics)
-
-        critic_fn = None if cfg.critic == "none" else self.critic_fn
-
-        def loss(actor_params):
-            return losses.actor_loss(
-                actor_params, self.policy_fn, batch.obs, k_actor, alpha,
-                state.critic_params, critic_fn, reward_fn,
-            )
-
-        (actor_loss, aux), grads = jax.value_and_grad(loss, has_aux=True)(state.actor_params)
-        updates, actor_opt_state = self.actor_opt.update(grads, state.actor_opt_state, state.actor_params)
-        actor_params = optax.apply_updates(state.actor_params, updates)
-        metrics.update(actor_loss=actor_loss, alpha=alpha, **aux)
-
-        log_alpha, alpha_opt_state = state.log_alpha, state.alpha_opt_state
+        state, actor_metrics = actor_step(self, state, batch, reward_fn, alpha, k_actor)
+        metrics.update(actor_metrics)
         if cfg.learn_alpha:
-            target_entropy = -float(cfg.action_size) if cfg.target_entropy is None else cfg.target_entropy
-            log_prob = -aux["entropy"]
-            g = jax.grad(losses.alpha_loss)(state.log_alpha, log_prob, target_entropy)
-            upd, alpha_opt_state = self.alpha_opt.update(g, state.alpha_opt_state, state.log_alpha)
-            log_alpha = optax.apply_updates(state.log_alpha, upd)
-
-        target = state.target_critic_params
+            state = alpha_step(self, state, -actor_metrics["entropy"])
         if cfg.critic != "none":
-            target = optax.incremental_update(state.critic_params, target, 1.0 - cfg.polyak)
-        state = state.replace(
-            actor_params=actor_params,
-            actor_opt_state=actor_opt_state,
-            log_alpha=log_alpha,
-            alpha_opt_state=alpha_opt_state,
-            target_critic_params=target,
-            steps=state.steps + 1,
-        )
-        return state, metrics
+            target = optax.incremental_update(state.critic_params, state.target_critic_params, 1.0 - cfg.polyak)
+            state = state.replace(target_critic_params=target)
+        return state.replace(steps=state.steps + 1), metrics
 
     def rewards(self, batch: Transition, reward_fn) -> tuple[Transition, Callable | None]:
         """Where the reward enters, decided by the critic kind alone.
@@ -207,8 +181,7 @@ class Agent:
             return bc.loss(style, self.policy_fn, params, obs, target_action, key)
 
         value, grads = jax.value_and_grad(loss)(state.actor_params)
-        updates, opt_state = self.actor_opt.update(grads, state.actor_opt_state, state.actor_params)
-        params = optax.apply_updates(state.actor_params, updates)
+        params, opt_state = _apply(self.actor_opt, grads, state.actor_opt_state, state.actor_params)
         return state.replace(actor_params=params, actor_opt_state=opt_state, steps=state.steps + 1), {"bc_loss": value}
 
     def critic_target(self, state: AgentState, batch: Transition, reward_fn, alpha, key) -> jax.Array:
@@ -225,24 +198,56 @@ class Agent:
             state.target_critic_params, self.critic_fn, reward_fn, alpha, cfg.gamma,
         )
 
-    def _critic_steps(self, state: AgentState, batch: Transition, reward_fn, alpha, key):
-        keys = jax.random.split(key, self.config.critic_steps)
-        # [critic_steps, B]: each step's y with its own a~' ~ pi(.|s'), in one batched pass.
-        targets = jax.vmap(lambda k: self.critic_target(state, batch, reward_fn, alpha, k))(keys)
 
-        def one_step(carry, target):
-            params, opt_state = carry
-            loss, grads = jax.value_and_grad(losses.critic_regression_loss)(
-                params, self.critic_fn, batch.obs, batch.action, target
-            )
-            updates, opt_state = self.critic_opt.update(grads, opt_state, params)
-            return (optax.apply_updates(params, updates), opt_state), (loss, jnp.mean(target))
+# -- the parts of one agent step, on the agent's networks and optimisers -----------------------
+def _apply(opt: optax.GradientTransformation, grads, opt_state, params):
+    """One optimiser step: (new params, new optimiser state)."""
+    updates, opt_state = opt.update(grads, opt_state, params)
+    return optax.apply_updates(params, updates), opt_state
 
-        (params, opt_state), (loss, target_mean) = jax.lax.scan(
-            one_step, (state.critic_params, state.critic_opt_state), targets, unroll=self.config.critic_unroll
+
+def critic_steps(agent: Agent, state: AgentState, batch: Transition, reward_fn, alpha, key):
+    """`critic_steps` regression steps of the twin critic, on targets computed all at once."""
+    keys = jax.random.split(key, agent.config.critic_steps)
+    # [critic_steps, B]: each step's y with its own a~' ~ pi(.|s'), in one batched pass.
+    targets = jax.vmap(lambda k: agent.critic_target(state, batch, reward_fn, alpha, k))(keys)
+
+    def one_step(carry, target):
+        params, opt_state = carry
+        loss, grads = jax.value_and_grad(losses.critic_regression_loss)(
+            params, agent.critic_fn, batch.obs, batch.action, target
         )
-        state = state.replace(critic_params=params, critic_opt_state=opt_state)
-        return state, {"critic_loss": loss[-1], "critic_target": target_mean[-1]}
+        return _apply(agent.critic_opt, grads, opt_state, params), (loss, jnp.mean(target))
+
+    (params, opt_state), (loss, target_mean) = jax.lax.scan(
+        one_step, (state.critic_params, state.critic_opt_state), targets, unroll=agent.config.critic_unroll
+    )
+    state = state.replace(critic_params=params, critic_opt_state=opt_state)
+    return state, {"critic_loss": loss[-1], "critic_target": target_mean[-1]}
+
+
+def actor_step(agent: Agent, state: AgentState, batch: Transition, reward_fn, alpha, key):
+    """One actor step on `losses.actor_loss` (critic and reward terms as the critic kind gives)."""
+    critic_fn = None if agent.config.critic == "none" else agent.critic_fn
+
+    def loss(actor_params):
+        return losses.actor_loss(
+            actor_params, agent.policy_fn, batch.obs, key, alpha, state.critic_params, critic_fn, reward_fn,
+        )
+
+    (actor_loss, aux), grads = jax.value_and_grad(loss, has_aux=True)(state.actor_params)
+    params, opt_state = _apply(agent.actor_opt, grads, state.actor_opt_state, state.actor_params)
+    state = state.replace(actor_params=params, actor_opt_state=opt_state)
+    return state, {"actor_loss": actor_loss, "alpha": alpha, **aux}
+
+
+def alpha_step(agent: Agent, state: AgentState, log_prob: jax.Array) -> AgentState:
+    """One temperature step towards `target_entropy` (default -action_size)."""
+    cfg = agent.config
+    target_entropy = -float(cfg.action_size) if cfg.target_entropy is None else cfg.target_entropy
+    g = jax.grad(losses.alpha_loss)(state.log_alpha, log_prob, target_entropy)
+    log_alpha, opt_state = _apply(agent.alpha_opt, g, state.alpha_opt_state, state.log_alpha)
+    return state.replace(log_alpha=log_alpha, alpha_opt_state=opt_state)
 
 
 def make_agent(config: AgentConfig) -> Agent:
