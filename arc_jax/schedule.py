@@ -34,6 +34,10 @@ class Schedule:
         every = max(1, cfg.eval_every // per)
         return cls(per, warm, total, min(every, total))
 
+    def chunk_end(self, first: int) -> int:
+        """The iteration a chunk from `first` stops at: the next evaluation point, or the budget."""
+        return min((first // self.chunk_iterations + 1) * self.chunk_iterations, self.total_iterations)
+
     def chunks(self, start_iteration: int = 0) -> list[tuple[int, int]]:
         """(first, stop) iterations of each chunk from `start_iteration` to the end of the budget.
 
@@ -41,7 +45,6 @@ class Schedule:
         """
         out, it = [], start_iteration
         while it < self.total_iterations:
-            stop = min((it // self.chunk_iterations + 1) * self.chunk_iterations, self.total_iterations)
-            out.append((it, stop))
-            it = stop
+            out.append((it, self.chunk_end(it)))
+            it = out[-1][1]
         return out

@@ -11,7 +11,7 @@
 #             and loop unroll variants (and the earlier tree's, from .base/, when present); the fastest
 #             arc_gail variant at 5 seeds is written to $OUT/unroll.txt and used by the later stages
 #   e2e       hopper arc_gail, 1M env steps, 5 seeds, through the CLI (results.json, metrics.jsonl)
-#   table     benchmarks/table.py: hopper's seven algorithms x 5 seeds at 1M, learner-sharing pairs vmapped
+#   table     benchmarks/table.py: hopper's seven algorithms x 5 seeds at the env file's 1M (BC: its 300 steps), pairs vmapped
 #   walker    walker2d arc_gail, 5M env steps, 5 seeds, through the CLI
 #   physics   benchmarks/physics.py speed only (acting, zero actions), the four tasks, 128 and 1024 envs
 #   throughput peers seeds envs   the earlier throughput, peers and scaling benchmarks
@@ -75,7 +75,7 @@ stage e2e 200 python3 -m experiments.run env=hopper algo=arc_gail seeds=5 total_
   progress=false tensorboard=false $UNROLL time_budget_s=$(( BUDGET - ($(date +%s) - START) - 30 ))
 for f in results.json metrics.jsonl; do cp runs/gpu/e2e/$f "$R/e2e_$f" 2>/dev/null; done
 # shellcheck disable=SC2086
-stage table 480 python3 benchmarks/table.py --env hopper --seeds 5 --set total_steps=1000000 $UNROLL \
+stage table 480 python3 benchmarks/table.py --env hopper --seeds 5 --set $UNROLL \
   --out "$R/table_hopper_gpu.json"
 # shellcheck disable=SC2086
 stage walker 500 python3 -m experiments.run env=walker2d algo=arc_gail seeds=5 total_steps=5000000 \

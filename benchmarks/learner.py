@@ -30,7 +30,12 @@ import numpy as np
 
 
 def build(env: str, algo: str, overrides: list[str]):
-    from experiments.run import compose, prepare
+    from experiments.run import compose
+
+    try:
+        from arc_jax.runs import prepare
+    except ImportError:  # an earlier tree (--label before): prepare lived in experiments.run
+        from experiments.run import prepare
 
     run = compose([f"env={env}", f"algo={algo}", "seeds=1", "run_dir=/tmp/learner-bench", *overrides])
     spec, demos, trainer, _ = prepare(run)

@@ -28,7 +28,8 @@ PAPER_ALGOS = ("arc_f_max_rkl", "f_max_rkl", "arc_gail", "gail", "naive_diff_f_m
 def main(argv=None) -> dict:
     from arc_jax.algorithms import learner_groups
     from arc_jax.loop import Trainer
-    from experiments.run import compose, prepare
+    from arc_jax.runs import prepare
+    from experiments.run import compose
 
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--env", default="hopper")
