@@ -1,8 +1,9 @@
 name: ant
 family: mujoco
 backend: mjx
-# MJX solver options: Brax's own for its MJX ant (Newton, 1 iteration, 4 line-search iterations), already
-# the cheapest setting measured for the other tasks (benchmarks/physics.py); physics=brax is the same.
+# MJX solver options: Brax's own for its MJX ant (Newton, 1 iteration, 4 line-search iterations), so
+# physics=brax is the same; 4 iterations give the shipped expert the same return at 1.6-2x the cost
+# per step on the CPU (benchmarks/physics.py).
 physics: {solver: newton, iterations: 1, ls_iterations: 4}
 episode_length: 1000
 num_envs: 100          # vectorised (10 env steps each per training call); train_every and loops keep the paper's ratio

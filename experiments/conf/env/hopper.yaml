@@ -3,7 +3,8 @@ family: mujoco
 backend: mjx
 # MJX solver options (experiments.run physics=brax: Brax's own, the xml's Newton with 4 iterations and
 # MuJoCo's 50 line-search iterations). The line search capped at 4, the iterations kept: the shipped
-# expert's returns and trajectories are unchanged and a step costs a fraction (benchmarks/physics.py).
+# expert's 20 returns and its first 100 steps' observations are those of Brax's own, at 2-5x less
+# per step on the CPU; 1 iteration changes the task (walker2d's expert falls). benchmarks/physics.py.
 physics: {solver: newton, iterations: 4, ls_iterations: 4}
 episode_length: 1000
 num_envs: 100          # vectorised (10 env steps each per training call); train_every and loops keep the paper's ratio
