@@ -7,6 +7,7 @@ compiling anything.
 
 from __future__ import annotations
 
+import json
 import os
 
 import brax.envs
@@ -15,6 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from arc_jax.runs import build_trainer, prepare
 from benchmarks.physics import EXPERT_DIR, env_file_physics, jax_actor
 from envs.brax_tasks import brax_physics, physics_of
 from envs.registry import BRAX_TASKS, make_env
@@ -35,7 +37,7 @@ def test_brax_physics_is_braxs_own(name: str):
     default = env_file_physics(name)
     assert physics_of(make_env(name, physics=default).env) == default
     assert run_cli.compose([f"env={name}"]).physics == default
-    assert run_cli.compose([f"env={name}", "physics=brax"]).physics is None
+    assert run_cli.compose([f"env={name}", "physics=brax"]).physics == "brax"  # make_env gets None
 
 
 def test_brax_defaults_are_the_measured_ones():
@@ -47,12 +49,13 @@ def test_brax_defaults_are_the_measured_ones():
 
 def test_run_json_names_its_physics(tmp_path):
     def info(*argv):
-        return run_cli.prepare(run_cli.compose(["algo=sac", f"run_dir={tmp_path / 'r'}", *argv]))[3]["physics"]
+        got = prepare(run_cli.compose(["algo=sac", f"run_dir={tmp_path / 'r'}", *argv]))[3]
+        return got["physics"], got["physics_options"]
 
-    assert info("env=hopper") == {"preset": "env", **env_file_physics("hopper")}
-    assert info("env=hopper", "physics=brax") == {"preset": "brax", **brax_physics("hopper")}
-    assert info("env=hopper", "env.physics.ls_iterations=8")["ls_iterations"] == 8
-    assert info("env=driving1d") is None
+    assert info("env=hopper") == (env_file_physics("hopper"), env_file_physics("hopper"))
+    assert info("env=hopper", "physics=brax") == ("brax", brax_physics("hopper"))
+    assert info("env=hopper", "env.physics.ls_iterations=8")[1]["ls_iterations"] == 8
+    assert info("env=driving1d") == (None, None)
 
 
 @pytest.mark.parametrize("argv,message", [
@@ -70,16 +73,14 @@ def test_bad_physics_is_one_clear_line(tmp_path, capsys, argv, message):
 
 def test_resume_keeps_the_runs_physics(tmp_path):
     """A run keeps the physics it started with; a run.json from before the setting is Brax's."""
-    run = run_cli.compose(["env=hopper", "algo=sac", f"run_dir={tmp_path}"])
-    info = run_cli.prepare(run)[3]
-    run_cli._check_same_physics(run, info, info)
-    with pytest.raises(run_cli.UsageError, match="pass physics=brax"):
-        run_cli._check_same_physics(run, {}, info)  # an older run: Brax's physics
-    brax_run = run_cli.compose(["env=hopper", "algo=sac", "physics=brax", f"run_dir={tmp_path}"])
-    run_cli._check_same_physics(brax_run, {}, run_cli.prepare(brax_run)[3])
-    from arc_jax.runs import build_trainer
-
-    old = {k: v for k, v in info.items() if k != "physics"}
+    info = prepare(run_cli.compose(["env=hopper", "algo=sac", f"run_dir={tmp_path}"]))[3]
+    old = {k: v for k, v in info.items() if k not in ("physics", "physics_options")}
+    (tmp_path / "run.json").write_text(json.dumps(old))
+    assert run_cli.compose([f"run_dir={tmp_path}", "resume=true"]).physics == "brax"
+    with pytest.raises(run_cli.UsageError, match="physics"):  # given, it must agree with the run's
+        run_cli.compose([f"run_dir={tmp_path}", "resume=true", "physics=env"])
+    (tmp_path / "run.json").write_text(json.dumps(info))
+    assert run_cli.compose([f"run_dir={tmp_path}", "resume=true"]).physics == env_file_physics("hopper")
     assert physics_of(build_trainer(old)[0].env) == brax_physics("hopper")
     assert physics_of(build_trainer(info)[0].env) == env_file_physics("hopper")
 
