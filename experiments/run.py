@@ -97,11 +97,12 @@ def _hydra(overrides: list[str]) -> dict:
 
 def _config(raw: dict, settings: dict, defaults: dict):
     """TrainConfig from the composed files and the command line, every setting checked."""
+    from arc_jax.algorithms import get_algorithm
     from arc_jax.config import ConfigError, TrainConfig
 
     env_file, algo_file = dict(raw["env"]), dict(raw["algo"])
     env_name, algo_name = env_file.pop("name"), algo_file.pop("name")
-    family = algo_file.pop("family")
+    family = get_algorithm(algo_name).family  # the algorithm table's, the one source
     env_file.pop("family", None)
     env_file.pop("backend", None)
     env_file.pop("physics", None)

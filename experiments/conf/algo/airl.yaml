@@ -1,5 +1,4 @@
 name: airl
-family: standard
 activation: relu
 actor_lr: 1.0e-3
 critic_lr: 1.0e-3

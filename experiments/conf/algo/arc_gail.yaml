@@ -1,5 +1,4 @@
 name: arc_gail
-family: arc
 activation: tanh
 actor_lr: 1.0e-4
 critic_lr: 1.0e-4

@@ -1,5 +1,4 @@
 name: bc
-family: bc
 # Behaviour cloning: MSE on expert actions, Adam lr 1e-3, batch 256; total_steps counts gradient steps.
 activation: relu
 actor_lr: 1.0e-3

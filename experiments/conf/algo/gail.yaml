@@ -1,5 +1,4 @@
 name: gail
-family: standard
 activation: relu
 actor_lr: 1.0e-3
 critic_lr: 1.0e-3

@@ -1,5 +1,5 @@
 name: naive_diff_f_max_rkl
-family: naive   # same networks and settings as ARC (appendix E.2)
+# the same networks and settings as ARC (appendix E.2)
 activation: tanh
 actor_lr: 1.0e-4
 critic_lr: 1.0e-4

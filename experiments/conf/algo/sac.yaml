@@ -1,5 +1,4 @@
 name: sac
-family: rl
 # Plain SAC on the env's true reward (experts), learned temperature.
 activation: relu
 actor_lr: 3.0e-4

@@ -1,5 +1,4 @@
 name: sarc
-family: rl
 # SARC on a known differentiable true reward (driving1d).
 activation: tanh
 actor_lr: 1.0e-3
