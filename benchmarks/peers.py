@@ -166,7 +166,7 @@ def bench_ours(env_name: str, backend: str, num_envs: int, updates: int, steps: 
     spec = bench_spec(env_name, backend)
     train_every, loops = num_envs * k, updates * k
     cfg = algo_config("sac", num_envs=num_envs, train_every=train_every, loops=loops, replay_size=replay_size,
-                      learn_alpha=True)
+                      learn_alpha=True, env=env_name)
     cfg = cfg.replace(actor_lr=LR, critic_lr=LR, hidden=HIDDEN)
     r = measure(spec, cfg, iterations=max(1, steps // train_every), repeats=repeats, act=False)
     keep = ("env_steps_per_s", "train_s_all", "compile_s", "critic_steps_per_s")

@@ -73,7 +73,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
     for num_envs, seeds in sorted(points, key=lambda p: p[0] * p[1]):
         train_every, loops = paper_schedule(num_envs, min_train_every=80 if quick else 1000)
         cfg = algo_config(args.algo, num_envs=num_envs, train_every=train_every, loops=loops,
-                          replay_size=10_000 if quick else 200_000)
+                          replay_size=10_000 if quick else 200_000, env=args.env)
         r = measure(spec, cfg, seeds=seeds, iterations=iterations, repeats=repeats, act=args.act)
         r["num_envs"] = num_envs
         mem = r["memory"]

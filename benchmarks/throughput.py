@@ -14,12 +14,13 @@ What is timed (after compilation, `block_until_ready` on the output state, media
   spent learning, from which the cost per critic step is derived. Warm-up and training are the same
   compiled program (`arc_jax.schedule`), so one compile serves both.
 
-Compile time is the first call's wall-clock minus the median steady-state call, reported apart.
-Each algorithm gets the paper's settings of its family (SPEC section 4): SARC-based ones tanh, lr 1e-4,
-alpha 1.0, 10 critic steps per actor step; SAC-based ones relu, lr 1e-3, alpha 0.2, 1 critic step;
-networks (256, 256), batch 256. AIL algorithms train on synthetic expert data of the right shape:
-throughput does not depend on its values. `sarc` on a Mujoco task needs a differentiable reward;
-the benchmark supplies a proxy (forward velocity minus control cost) since only its cost matters.
+Compile time is the trainer's own count (`Trainer.compile_s`), reported apart. Each algorithm gets
+the settings the CLI composes for it on `--env` (`experiments/conf`: SARC-based ones tanh, lr 1e-4,
+alpha 1.0, 10 critic steps per actor step; SAC-based ones relu, lr 1e-3, alpha 0.2, 1 critic step),
+at the benchmark's schedule; networks (256, 256), batch 256. AIL algorithms train on synthetic
+expert data of the right shape: throughput does not depend on its values. `sarc` on a Mujoco task
+needs a differentiable reward; the benchmark supplies a proxy (forward velocity minus control cost)
+since only its cost matters.
 """
 
 from __future__ import annotations
@@ -103,27 +104,25 @@ def algo_config(
     replay_size: int = 200_000,
     learn_alpha: bool = False,
     critic_steps: int | None = None,
+    env: str = "hopper",
 ) -> TrainConfig:
-    """The paper's settings for `algo`'s family at the given schedule (SPEC section 4)."""
-    family = get_algorithm(algo).family
-    sarc_like = family == "arc" or algo == "sarc"
-    return TrainConfig(
-        algo=algo,
+    """`algo`'s settings as the CLI composes them for `env` (experiments/conf: the algo file's learning
+    rates, alpha, reward scale and critic steps; the env file's per-family overrides), at the given
+    schedule and sizes; the warm-up acts with the policy, so it times the real acting path."""
+    from experiments.run import compose
+
+    cfg = compose([f"env={env}", f"algo={algo}", "run_dir=/tmp/throughput-bench"]).config
+    return cfg.replace(
         num_envs=num_envs,
         train_every=train_every,
         loops=loops,
         min_steps=train_every,
         replay_size=max(replay_size, train_every),
         batch_size=batch_size,
-        random_warmup=False,  # warm-up chunks act with the policy, so they time the real acting path
+        random_warmup=False,
         hidden=tuple(hidden),
-        activation="tanh" if sarc_like else "relu",
-        actor_lr=1e-4 if sarc_like else 1e-3,
-        critic_lr=1e-4 if sarc_like else 1e-3,
-        alpha=1.0 if sarc_like else 0.2,
         learn_alpha=learn_alpha,
-        critic_steps=critic_steps or (10 if sarc_like else 1),
-        reward_scale=0.2 if family == "standard" else 1.0,
+        critic_steps=critic_steps or cfg.critic_steps,
         expert_episodes=1,
     )
 
@@ -357,7 +356,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
     spec = bench_spec(args.env, args.backend)
     rows = []
     for algo in args.algos:
-        cfg = algo_config(algo, num_envs=num_envs, train_every=train_every, loops=loops, replay_size=replay)
+        cfg = algo_config(algo, num_envs=num_envs, train_every=train_every, loops=loops, replay_size=replay,
+                          env=args.env)
         r = measure(spec, cfg, seeds=args.seeds, iterations=iterations, repeats=repeats, act=algo in act_for)
         rows.append(r)
         print_table([r], TABLE_KEYS)
