@@ -44,7 +44,8 @@ def test_a_pair_vmapped_together_equals_the_two_run_apart(driving_spec, toy_demo
     # Two warm-up iterations and one training iteration (3 x {disc step, agent step}): RL amplifies
     # the round-off of other batch shapes over longer runs, so the comparison stops there.
     key, seeds = jax.random.PRNGKey(5), [0, 1]
-    for algos in (("arc_gail", "arc_f_max_rkl"), ("gail", "f_max_rkl")):
+    # The ARC pair here; the standard pair through experiments.suite (tests/test_cli.py).
+    for algos in (("arc_gail", "arc_f_max_rkl"),):
         cfgs = [TrainConfig(a, **PAIR) for a in algos]
         transforms = [Trainer(driving_spec, c, toy_demos).transform for c in cfgs]
         together = Trainer(driving_spec, cfgs[0], toy_demos, transforms=transforms)
