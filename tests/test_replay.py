@@ -117,10 +117,35 @@ def brax_and_c(name: str, rng: np.random.Generator):
     sim = MujocoTask(name, env_physics(name))
     assert sim.physics == physics_of(env)
     assert int(sim.model.opt.disableflags) == int(env.unwrapped.sys.opt.disableflags)
+    np.testing.assert_allclose(sim.init_qpos, np.asarray(env.unwrapped.sys.init_q), atol=1e-7)  # reset's centre
     sim.reset(rng)
     qpos, qvel = sim.data.qpos.copy(), sim.data.qvel.copy() * 300
     qvel[0] = 12.0  # beyond the observation's velocity clip
     return env, sim, qpos, qvel
+
+
+@pytest.mark.parametrize("name", list(TASKS))
+def test_reset_distribution_matches_brax(name) -> None:
+    """4000 starts each (qpos, qvel after the forward pass), numpy's against Brax's jax.random draws:
+    per-coordinate means and stds agree to a tenth of the noise scale (uniform and normal noise of
+    one scale differ by 0.42 of it in std; the estimates' errors are below 0.03 of it)."""
+    import jax
+
+    from envs.brax_tasks import make_brax_env
+
+    n, scale = 4000, TASKS[name].reset_noise_scale
+    brax_states = jax.jit(jax.vmap(make_brax_env(name, "mjx", env_physics(name)).reset))(
+        jax.random.split(jax.random.PRNGKey(0), n)
+    ).pipeline_state
+    expected = np.concatenate([np.asarray(brax_states.qpos), np.asarray(brax_states.qvel)], axis=1)
+    sim, rng = MujocoTask(name, env_physics(name)), np.random.default_rng(0)
+    got = []
+    for _ in range(n):
+        sim.reset(rng)
+        got.append(np.concatenate([sim.data.qpos, sim.data.qvel]))
+    got = np.array(got)
+    np.testing.assert_allclose(got.mean(0), expected.mean(0), atol=0.1 * scale)
+    np.testing.assert_allclose(got.std(0), expected.std(0), atol=0.1 * scale)
 
 
 @pytest.mark.parametrize("name", list(TASKS))

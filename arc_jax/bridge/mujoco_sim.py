@@ -13,9 +13,11 @@ arguments) wrapped in `envs.brax_tasks.ClipAction`:
   files equal what brax makes of its own assets;
 - the frame skip (`n_frames`: 4 for hopper and walker2d, 5 for halfcheetah and ant), dt =
   timestep * n_frames;
-- the reset: qpos = qpos0 + U(-s, s) on every entry (the ant's quaternion too, as Brax does; then
-  normalised, as MJX's forward writes it back), qvel = U(-s, s) (hopper, walker2d) or s * N(0, 1)
-  (halfcheetah, ant), s = `reset_noise_scale`; then mj_forward. The draws come from a numpy Generator, not jax.random,
+- the reset: qpos = init_q + U(-s, s) on every entry, init_q being the xml's custom numeric
+  `init_qpos` where it has one (the ant's) and qpos0 elsewhere, as brax.io.mjcf reads it (the ant's
+  quaternion gets the noise too, as in Brax, and is then normalised, as MJX's forward writes it
+  back); qvel = U(-s, s) (hopper, walker2d) or s * N(0, 1) (halfcheetah, ant), s =
+  `reset_noise_scale`; then mj_forward. The draws come from a numpy Generator, not jax.random,
   so the starts are from the same distribution as MJX's, not the same starts;
 - the action: clipped to [-1, 1] and written to ctrl for each of the n_frames mj_step calls;
 - observation, reward and termination from `data.qpos`, `data.qvel` and the torso's `data.xpos[1]`
@@ -100,6 +102,12 @@ class MujocoTask:
             self.model.opt.disableflags = int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
         for key, value in {**dict(task.brax_physics), **check_physics(physics)}.items():
             setattr(self.model.opt, key, SOLVERS[value] if key == "solver" else int(value))
+        # Brax's start pose, `sys.init_q`: the xml's custom numeric "init_qpos" where it has one (the
+        # ant's, standing on its legs at z 0.55), else MuJoCo's qpos0 (brax.io.mjcf.load_model).
+        try:
+            self.init_qpos = np.array(self.model.numeric("init_qpos").data, np.float64)
+        except KeyError:
+            self.init_qpos = self.model.qpos0.copy()
         self.data = mujoco.MjData(self.model)
         self.dt = float(self.model.opt.timestep) * task.n_frames
         assert (self.model.nu, self.observation().shape[0]) == (task.action_size, task.obs_size)
@@ -127,7 +135,7 @@ class MujocoTask:
     def reset(self, rng: np.random.Generator) -> np.ndarray:
         """A fresh start drawn as Brax's reset draws it (with numpy's generator)."""
         s, m = self.task.reset_noise_scale, self.model
-        qpos = m.qpos0 + rng.uniform(-s, s, m.nq)
+        qpos = self.init_qpos + rng.uniform(-s, s, m.nq)
         qvel = rng.uniform(-s, s, m.nv) if self.task.qvel_noise == "uniform" else s * rng.standard_normal(m.nv)
         return self.set_state(qpos, qvel)
 
