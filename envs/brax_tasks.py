@@ -29,13 +29,14 @@ import jax.numpy as jnp
 from brax.envs.base import Env, State, Wrapper
 from mujoco import mjx
 
+from arc_jax.bridge.mujoco_sim import PHYSICS_KEYS
+from arc_jax.bridge.mujoco_sim import check_physics as check_solver_options
 from envs.spec import BRAX_TASKS, EnvSpec
 
 # The physics pipelines `brax.envs.base.PipelineEnv` accepts in brax 0.14.2.
 BACKENDS = ("mjx", "generalized", "positional", "spring")
 SIZES = {"ant": (27, 8), "halfcheetah": (17, 6), "hopper": (11, 3), "walker2d": (17, 6)}
-# The MJX solver options a `physics` mapping may set, and the solvers MJX has.
-PHYSICS_KEYS = ("solver", "iterations", "ls_iterations")
+# The solvers MJX has (the options a `physics` mapping may set: PHYSICS_KEYS, the C simulator's).
 SOLVERS = {"newton": mjx.SolverType.NEWTON, "cg": mjx.SolverType.CG}
 
 
@@ -53,24 +54,10 @@ class ClipAction(Wrapper):
 
 
 def check_physics(physics: Mapping | None) -> dict | None:
-    """The `physics` mapping, checked: keys among PHYSICS_KEYS, solver in SOLVERS, positive integer
-    iteration counts. Raises ValueError with one line naming the problem and the valid choices."""
-    if physics is None:
-        return None
-    if not isinstance(physics, Mapping):
-        raise ValueError(f"physics must be a mapping of {', '.join(PHYSICS_KEYS)}, got {physics!r}")
-    unknown = sorted(set(physics) - set(PHYSICS_KEYS))
-    if unknown:
-        raise ValueError(f"unknown physics setting(s) {unknown}; valid: {', '.join(PHYSICS_KEYS)}")
-    out = dict(physics)
-    if "solver" in out and out["solver"] not in SOLVERS:
-        raise ValueError(f"unknown MJX solver {out['solver']!r}; valid solvers: {', '.join(SOLVERS)}")
-    for key in ("iterations", "ls_iterations"):
-        if key in out:
-            value = out[key]
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"physics {key} must be a positive integer, got {value!r}")
-    return out
+    """The `physics` mapping, checked (`arc_jax.bridge.mujoco_sim.check_physics`: keys among
+    PHYSICS_KEYS, solver in SOLVERS, positive integer iteration counts); None stays None. Raises
+    ValueError with one line naming the problem and the valid choices."""
+    return None if physics is None else check_solver_options(physics, solver_word="MJX solver")
 
 
 def physics_of(env: Env) -> dict:

@@ -67,9 +67,10 @@ TASKS = {
 }
 
 
-def check_physics(physics: Mapping | None) -> dict:
+def check_physics(physics: Mapping | None, solver_word: str = "solver") -> dict:
     """The solver options, checked (keys among PHYSICS_KEYS, solver in SOLVERS, positive integer
-    iteration counts). Raises ValueError with one line."""
+    iteration counts); None is {}. Raises ValueError with one line (`solver_word` names the solver
+    in it). The MJX envs (envs.brax_tasks) check theirs with this too: the options are the same."""
     if physics is None:
         return {}
     if not isinstance(physics, Mapping):
@@ -79,7 +80,7 @@ def check_physics(physics: Mapping | None) -> dict:
         raise ValueError(f"unknown physics setting(s) {unknown}; valid: {', '.join(PHYSICS_KEYS)}")
     out = dict(physics)
     if "solver" in out and out["solver"] not in SOLVERS:
-        raise ValueError(f"unknown solver {out['solver']!r}; valid solvers: {', '.join(SOLVERS)}")
+        raise ValueError(f"unknown {solver_word} {out['solver']!r}; valid solvers: {', '.join(SOLVERS)}")
     for key in ("iterations", "ls_iterations"):
         if key in out and (isinstance(out[key], bool) or not isinstance(out[key], int) or out[key] < 1):
             raise ValueError(f"physics {key} must be a positive integer, got {out[key]!r}")
