@@ -20,48 +20,88 @@ def tree_where(cond: jax.Array, a, b):
     return jax.tree_util.tree_map(pick, a, b)
 
 
-def act(parts: Parts, state: TrainState, random_actions: jax.Array):
+def act(parts: Parts, state: TrainState, random_actions: jax.Array, along=None):
     """`train_every / num_envs` vectorised env steps; transitions go into the buffer at once.
 
     random_actions: a bool scalar, uniform actions instead of the policy's (warm-up). One fresh
     reset state per env is drawn per iteration (not per step: an MJX reset costs about a step)
     and used by any env whose episode ends during the iteration. Returns the state and
     {"train_return_sum", "train_episodes"} of the episodes that ended.
+
+    along: (start, eval_key, active) when the evaluation rides along (`Parts.eval_rows` > 0). `start`
+    (a bool scalar) begins its episodes with the current actor, from the starts
+    `arc_jax.evaluate.rollout` would draw with `eval_key`; every env step then steps them too, with
+    the deterministic policy, in the same vectorised env step as the training envs, summing their
+    true rewards until they end or reach the episode length. They never enter the buffer and are
+    never reset in between. `active` False (an iteration past the chunk's stop): only the evaluation
+    advances; the training envs, buffer, counters and rng stay as they were.
     """
     cfg, env = parts.cfg, parts.env
-    n_steps = cfg.train_every // cfg.num_envs
+    n, e = cfg.num_envs, parts.eval_rows
+    n_steps = cfg.train_every // n
     act_dim = parts.spec.action_size
     rng, k_steps, k_reset = jax.random.split(state.rng, 3)
-    fresh = jax.vmap(env.reset)(jax.random.split(k_reset, cfg.num_envs))
+    reset_keys = jax.random.split(k_reset, n)
+    env_state, evaluation = state.env_state, {}
+    if e:
+        start, eval_key, active = along
+        reset_keys = jnp.concatenate([reset_keys, jax.random.split(eval_key, e)])
+    fresh = jax.vmap(env.reset)(reset_keys)
+    if e:
+        env_state = tree_where((jnp.arange(n + e) >= n) & start, fresh, env_state)
+        eval_actor = jax.tree_util.tree_map(lambda new, old: jnp.where(start, new, old),
+                                            state.agent.actor_params, state.eval_actor)
+        evaluation = {"eval_return": jnp.where(start, 0.0, state.eval_return),
+                      "eval_alive": jnp.where(start, 1.0, state.eval_alive),
+                      "eval_t": jnp.where(start, 0, state.eval_t)}
+        never_reset = jnp.zeros((e,), bool)
 
     def env_step(carry, key):
-        env_state, episode_step, episode_return = carry
-        obs = env_state.obs
-        uniform = jax.random.uniform(key, (cfg.num_envs, act_dim), minval=-1.0, maxval=1.0)
+        env_state, episode_step, episode_return, evaluation = carry
+        obs = env_state.obs[:n]
+        uniform = jax.random.uniform(key, (n, act_dim), minval=-1.0, maxval=1.0)
         policy = parts.agent.act(state.agent.actor_params, normalise(state, obs), key)
         action = jnp.where(random_actions, uniform, policy)
-        next_state = jax.vmap(env.step)(env_state, action)
+        actions = action
+        if e:
+            evaluated = parts.agent.act_deterministic(eval_actor, normalise(state, env_state.obs[n:]))
+            actions = jnp.concatenate([action, evaluated])
+        next_state = jax.vmap(env.step)(env_state, actions)
+        reward, terminal = next_state.reward[:n], next_state.done[:n]
         episode_step = episode_step + 1
-        episode_return = episode_return + next_state.reward
-        terminal = next_state.done
+        episode_return = episode_return + reward
         # A time-limit end is not a terminal: it is stored with done = 0 and only resets.
         ended = (terminal > 0) | (episode_step >= parts.episode_length)
-        transition = Transition(obs, action, next_state.reward, next_state.obs, terminal)
-        env_state = tree_where(ended, fresh, next_state)
+        transition = Transition(obs, action, reward, next_state.obs[:n], terminal)
+        env_state = tree_where(jnp.concatenate([ended, never_reset]) if e else ended, fresh, next_state)
         finished = (jnp.sum(jnp.where(ended, episode_return, 0.0)), jnp.sum(ended))
         episode_step = jnp.where(ended, 0, episode_step)
         episode_return = jnp.where(ended, 0.0, episode_return)
-        return (env_state, episode_step, episode_return), (transition, finished)
+        if e:
+            evaluation = _evaluation_step(parts, evaluation, next_state.reward[n:], next_state.done[n:])
+        return (env_state, episode_step, episode_return, evaluation), (transition, finished)
 
-    carry = (state.env_state, state.episode_step, state.episode_return)
+    carry = (env_state, state.episode_step, state.episode_return, evaluation)
     carry, (transitions, (return_sum, count)) = jax.lax.scan(env_step, carry, jax.random.split(k_steps, n_steps))
     flat = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), transitions)
-    state = state.replace(
-        env_state=carry[0],
-        episode_step=carry[1],
-        episode_return=carry[2],
-        buffer=replay.add(state.buffer, flat),
-        rng=rng,
-        env_steps=state.env_steps + cfg.train_every,
-    )
+    acted = {"env_state": carry[0], "episode_step": carry[1], "episode_return": carry[2], "rng": rng,
+             "env_steps": state.env_steps + cfg.train_every}
+    if not e:
+        return state.replace(buffer=replay.add(state.buffer, flat), **acted), {
+            "train_return_sum": jnp.sum(return_sum), "train_episodes": jnp.sum(count)}
+    # Past the stop the training part is kept (the buffer by a branch: no copy of it), the rest stepped.
+    buffer = jax.lax.cond(active, lambda b: replay.add(b, flat), lambda b: b, state.buffer)
+    kept = {k: jax.tree_util.tree_map(lambda new, old: jnp.where(active, new, old), v, getattr(state, k))
+            for k, v in acted.items() if k != "env_state"}
+    training_rows = (jnp.arange(n + e) < n) & ~active
+    env_state = tree_where(training_rows, state.env_state, carry[0])
+    state = state.replace(buffer=buffer, env_state=env_state, eval_actor=eval_actor, **kept, **carry[3])
     return state, {"train_return_sum": jnp.sum(return_sum), "train_episodes": jnp.sum(count)}
+
+
+def _evaluation_step(parts: Parts, evaluation: dict, reward: jax.Array, done: jax.Array) -> dict:
+    """One step of the riding-along episodes: the rewards of those alive within the episode length
+    (as `arc_jax.evaluate.rollout` sums them), then termination."""
+    live = evaluation["eval_alive"] * (evaluation["eval_t"] < parts.episode_length)
+    return {"eval_return": evaluation["eval_return"] + jnp.where(live > 0, reward, 0.0),
+            "eval_alive": live * (1.0 - done), "eval_t": evaluation["eval_t"] + 1}

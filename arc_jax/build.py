@@ -32,7 +32,7 @@ class TrainState:
     agent: AgentState
     disc: DiscState | None
     buffer: replay.BufferState
-    env_state: object  # brax State, leaves [num_envs, ...]
+    env_state: object  # brax State, leaves [num_envs (+ eval_rows), ...]: training envs, then evaluation's
     episode_step: jax.Array  # [num_envs] int32
     episode_return: jax.Array  # [num_envs]
     obs_mean: jax.Array  # [obs_dim]: the expert normaliser, fixed for the run
@@ -41,6 +41,12 @@ class TrainState:
     env_steps: jax.Array  # int32, over all envs
     iterations: jax.Array  # int32: completed iterations (or BC gradient steps)
     reward_id: jax.Array  # int32: this member's entry of Parts.transforms
+    # The evaluation riding along a chunk (Parts.eval_rows > 0, else None): the actor evaluated (the
+    # chunk's first), its episodes' returns, alive flags [eval_rows] and steps taken.
+    eval_actor: object = None
+    eval_return: jax.Array | None = None
+    eval_alive: jax.Array | None = None
+    eval_t: jax.Array | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -50,6 +56,8 @@ class Parts:
     transforms: the reward transforms of the members, for algorithms that differ only in their
     reward and run vmapped together (e.g. ('gail', 'f_max_rkl')); `transform` is the run's own.
     expert_obs, expert_actions: the demonstrations' pairs (imitation only, else None).
+    eval_rows: the evaluation's episodes stepped beside the training envs (`cfg.eval_along` where a
+    chunk holds an episode and the algorithm acts), else 0.
     """
 
     spec: object  # envs.registry.EnvSpec
@@ -65,6 +73,7 @@ class Parts:
     obs_std: jax.Array
     expert_obs: jax.Array | None
     expert_actions: jax.Array | None
+    eval_rows: int = 0
 
     @property
     def env(self):
@@ -136,12 +145,16 @@ def build(spec, cfg: TrainConfig, demos: Demos | None = None, transforms: Sequen
         expert_actions = jnp.asarray(expert["actions"])
     if mean is None:
         mean, std = np.zeros(obs_dim, np.float32), np.ones(obs_dim, np.float32)
+    schedule = Schedule.of(cfg, bc=algo.learner == "bc")
+    episode_length = int(cfg.episode_length or spec.episode_length)
+    chunk_env_steps = schedule.chunk_iterations * (cfg.train_every // cfg.num_envs)  # sequential, per env
+    along = cfg.eval_along and algo.learner != "bc" and chunk_env_steps >= episode_length
     return Parts(
         spec=spec,
         cfg=cfg,
         algo=algo,
-        schedule=Schedule.of(cfg, bc=algo.learner == "bc"),
-        episode_length=int(cfg.episode_length or spec.episode_length),
+        schedule=schedule,
+        episode_length=episode_length,
         transform=transform,
         transforms=tuple(transforms) if transforms else (transform,),
         agent=make_agent(agent_config(cfg, obs_dim, act_dim, algo.critic)),
@@ -150,24 +163,36 @@ def build(spec, cfg: TrainConfig, demos: Demos | None = None, transforms: Sequen
         obs_std=jnp.asarray(std),
         expert_obs=expert_obs,
         expert_actions=expert_actions,
+        eval_rows=cfg.eval_episodes if along else 0,
     )
 
 
 def init_state(parts: Parts, key: jax.Array, reward_id: jax.Array) -> TrainState:
     """One member's initial state (unbatched); `Trainer.init` vmaps it over the members."""
     k_agent, k_disc, k_env, k_rng = jax.random.split(key, 4)
+    agent = parts.agent.init(k_agent)
     obs_dim, act_dim = parts.spec.obs_size, parts.spec.action_size
     example = Transition(
         obs=jnp.zeros(obs_dim), action=jnp.zeros(act_dim), reward=jnp.zeros(()),
         next_obs=jnp.zeros(obs_dim), done=jnp.zeros(()),
     )
     capacity = 1 if parts.algo.learner == "bc" else parts.cfg.replay_size
-    n = parts.cfg.num_envs
+    n, e = parts.cfg.num_envs, parts.eval_rows
+    # The evaluation's rows get their starts at each chunk's first iteration; placeholders until then.
+    env_keys = jax.random.split(k_env, n)
+    if e:
+        env_keys = jnp.concatenate([env_keys, jax.random.split(jax.random.fold_in(k_env, 1), e)])
+    along = {} if e == 0 else {
+        "eval_actor": jax.tree_util.tree_map(jnp.zeros_like, agent.actor_params),
+        "eval_return": jnp.zeros((e,)),
+        "eval_alive": jnp.zeros((e,)),
+        "eval_t": jnp.zeros((), jnp.int32),
+    }
     return TrainState(
-        agent=parts.agent.init(k_agent),
+        agent=agent,
         disc=None if parts.disc is None else parts.disc.init(k_disc, obs_dim + act_dim),
         buffer=replay.init(capacity, example),
-        env_state=jax.vmap(parts.env.reset)(jax.random.split(k_env, n)),
+        env_state=jax.vmap(parts.env.reset)(env_keys),
         episode_step=jnp.zeros((n,), jnp.int32),
         episode_return=jnp.zeros((n,)),
         obs_mean=parts.obs_mean,
@@ -176,4 +201,5 @@ def init_state(parts: Parts, key: jax.Array, reward_id: jax.Array) -> TrainState
         env_steps=jnp.zeros((), jnp.int32),
         iterations=jnp.zeros((), jnp.int32),
         reward_id=reward_id,
+        **along,
     )

@@ -25,6 +25,7 @@ _ADDED_LATER = {
     "disc_leaky_slope": 0.2,
     "gp_logit": "raw",
     "bc_style": "mean",
+    "eval_along": False,
 }
 
 
@@ -101,6 +102,11 @@ class TrainConfig:
     # evaluation
     eval_every: int = 5_000
     eval_episodes: int = 20
+    # True: the evaluation of the state at a chunk's start rides along the chunk's acting, its
+    # episodes stepped in the same vectorised env step as the training envs (no evaluation program,
+    # almost no time on an accelerator), when the chunk holds an episode (eval_every / num_envs >=
+    # episode_length) and the algorithm acts; else, and with False, a separate rollout after the chunk
+    eval_along: bool = False
 
     def replace(self, **changes) -> TrainConfig:
         return dataclasses.replace(self, **changes)
@@ -287,4 +293,5 @@ CHECKS: dict[str, Check] = {
     "bc_style": _choice(_bc_styles, "a behaviour-cloning style"),
     "eval_every": _at_least(1),
     "eval_episodes": _at_least(1),
+    "eval_along": _flag(),
 }

@@ -48,35 +48,52 @@ def _zeros_like_shapes(tree):
     return jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), tree)
 
 
-def iteration(parts: Parts, state: TrainState, it: jax.Array):
-    """Iteration `it` (an unbatched int32) of the schedule; metrics carry a 'learned' flag."""
+def iteration(parts: Parts, state: TrainState, it: jax.Array, along=None):
+    """Iteration `it` (an unbatched int32) of the schedule; metrics carry a 'learned' flag.
+
+    along: (start, eval_key, active) when the evaluation rides along (`arc_jax.acting.act`): the
+    iteration then always acts, and learns only when `active`."""
     if parts.algo.learner == "bc":
         state, metrics = learning.bc_step(parts, state)
         return state.replace(iterations=state.iterations + 1), {**metrics, "learned": jnp.ones(())}
     warm, learn = parts.schedule.warmup_iterations, functools.partial(learning.learn, parts)
+    active = True if along is None else along[2]
     if parts.disc is not None and parts.cfg.disc_pretrain_steps > 0:
-        state = jax.lax.cond(it == warm, functools.partial(learning.pretrain_disc, parts), lambda s: s, state)
-    state, metrics = act(parts, state, (it < warm) & parts.cfg.random_warmup)
+        state = jax.lax.cond((it == warm) & active, functools.partial(learning.pretrain_disc, parts), lambda s: s,
+                             state)
+    state, metrics = act(parts, state, (it < warm) & parts.cfg.random_warmup, along)
     learn_shapes = jax.eval_shape(learn, state)[1]
-    state, learn_metrics = jax.lax.cond(it >= warm, learn, lambda s: (s, _zeros_like_shapes(learn_shapes)), state)
-    metrics = {**metrics, **learn_metrics, "learned": (it >= warm).astype(jnp.float32)}
-    return state.replace(iterations=state.iterations + 1), metrics
+    learns = (it >= warm) & active
+    state, learn_metrics = jax.lax.cond(learns, learn, lambda s: (s, _zeros_like_shapes(learn_shapes)), state)
+    metrics = {**metrics, **learn_metrics, "learned": learns.astype(jnp.float32)}
+    done = 1 if along is None else jnp.asarray(active, jnp.int32)
+    return state.replace(iterations=state.iterations + done), metrics
 
 
-def run_chunk(parts: Parts, state: TrainState, first: jax.Array, stop: jax.Array):
+def run_chunk(parts: Parts, state: TrainState, first: jax.Array, stop: jax.Array, eval_key: jax.Array):
     """`schedule.chunk_iterations` iterations from `first`; those at or past `stop` do nothing.
 
     Returns the state and the chunk's summary: learning metrics averaged over the iterations that
-    learned, the ended episodes' count and mean return, and whether every parameter is finite."""
+    learned, the ended episodes' count and mean return, and whether every parameter is finite.
+    Where the evaluation rides along (`Parts.eval_rows`), every iteration acts, the training part
+    only up to `stop`, and the summary's `eval_returns` [eval_rows] are the true returns of the
+    deterministic policy of the state at `first` over episodes started with `eval_key` (those of
+    `Trainer.evaluate(state at first, eval_key)`)."""
     one = functools.partial(iteration, parts)
-    metric_shapes = jax.eval_shape(one, state, first)[1]
+    if parts.eval_rows:
+        def body(state, it):
+            active = it < stop
+            state, metrics = one(state, it, (it == first, eval_key, active))
+            return state, {**metrics, "active": active.astype(jnp.float32)}
+    else:
+        metric_shapes = jax.eval_shape(one, state, first)[1]
 
-    def body(state, it):
-        def skip(s):
-            return s, {**_zeros_like_shapes(metric_shapes), "learned": jnp.zeros(())}
+        def body(state, it):
+            def skip(s):
+                return s, {**_zeros_like_shapes(metric_shapes), "learned": jnp.zeros(())}
 
-        state, metrics = jax.lax.cond(it < stop, one, lambda s, _: skip(s), state, it)
-        return state, {**metrics, "active": (it < stop).astype(jnp.float32)}
+            state, metrics = jax.lax.cond(it < stop, one, lambda s, _: skip(s), state, it)
+            return state, {**metrics, "active": (it < stop).astype(jnp.float32)}
 
     its = first + jnp.arange(parts.schedule.chunk_iterations, dtype=jnp.int32)
     state, metrics = jax.lax.scan(body, state, its)
@@ -91,6 +108,8 @@ def run_chunk(parts: Parts, state: TrainState, first: jax.Array, stop: jax.Array
     leaves = jax.tree_util.tree_leaves((state.agent, state.disc))
     finite = [jnp.all(jnp.isfinite(x)) for x in leaves if jnp.issubdtype(x.dtype, jnp.floating)]
     summary["finite"] = jnp.all(jnp.stack(finite))
+    if parts.eval_rows:
+        summary["eval_returns"] = state.eval_return
     return state, summary
 
 
@@ -174,18 +193,41 @@ class Trainer:
         ids = jnp.asarray([self.transforms.index(t) for t in names], jnp.int32)
         return self._program("init", jax.jit(jax.vmap(functools.partial(init_state, self.parts))), keys, ids)
 
-    def _chunk_one(self, state: TrainState, first: jax.Array, stop: jax.Array):
-        self.trace_count += 1
-        return run_chunk(self.parts, state, first, stop)
+    @property
+    def evaluates_along(self) -> bool:
+        """Whether a chunk evaluates its first state on the way (`TrainConfig.eval_along`)."""
+        return self.parts.eval_rows > 0
 
-    def chunk(self, state: TrainState, first: int, stop: int | None = None):
+    def _chunk_one(self, state: TrainState, first: jax.Array, stop: jax.Array, eval_key: jax.Array):
+        self.trace_count += 1
+        return run_chunk(self.parts, state, first, stop, eval_key)
+
+    def _run_chunk(self, state: TrainState, first: int, stop: int, eval_key: jax.Array | None):
+        key = jax.random.PRNGKey(0) if eval_key is None else eval_key
+        fn = jax.jit(jax.vmap(self._chunk_one, in_axes=(0, None, None, None)), donate_argnums=0)
+        return self._program("chunk", fn, state, jnp.int32(first), jnp.int32(stop), key)
+
+    def chunk(self, state: TrainState, first: int, stop: int | None = None, eval_key: jax.Array | None = None):
         """Iterations first .. stop - 1 for every member (stop - first <= chunk_iterations; default a
-        whole chunk, capped at the budget). Returns the state and the chunk's metrics [members]."""
+        whole chunk, capped at the budget). Returns the state and the chunk's metrics [members].
+
+        eval_key: where the evaluation rides along (`evaluates_along`), the key of its episodes'
+        starts; the metrics' `eval_returns` [members, eval_episodes] are then those of the state at
+        `first` (as `evaluate(state at first, eval_key)` gives them)."""
         stop = self.schedule.chunk_end(first) if stop is None else stop
         if not 0 < stop - first <= self.schedule.chunk_iterations:
             raise ValueError(f"a chunk runs 1 to {self.schedule.chunk_iterations} iterations, got {first}..{stop}")
-        fn = jax.jit(jax.vmap(self._chunk_one, in_axes=(0, None, None)), donate_argnums=0)
-        return self._program("chunk", fn, state, jnp.int32(first), jnp.int32(stop))
+        return self._run_chunk(state, first, stop, eval_key)
+
+    def evaluate_along(self, state: TrainState, iteration: int, key: jax.Array):
+        """The riding-along evaluation of `state` alone: the chunk program with every iteration past
+        its stop, so only the evaluation's episodes are stepped (no other program is compiled);
+        `iteration`: the state's.
+        Returns the state (its training part unchanged) and {"returns": [members, eval_episodes]}."""
+        if not self.evaluates_along:
+            raise ValueError("this run evaluates apart (eval_along is off or a chunk is shorter than an episode)")
+        state, metrics = self._run_chunk(state, iteration, iteration, key)
+        return state, {"returns": metrics["eval_returns"]}
 
     def train(self, state: TrainState, start_iteration: int = 0):
         """Every chunk from `start_iteration` to the end of the budget, without evaluations.

@@ -290,6 +290,9 @@ class Progress:
     iteration: int = 0
     history: list[dict] = field(default_factory=list)
     wall_before: float = 0.0
+    # Where the evaluation rides along: the record of `iteration` without its evaluation, which the
+    # next chunk (or an evaluation-only chunk at the end) completes; None when there is none to complete.
+    pending: dict | None = None
 
 
 def write_metrics(run_dir: str, history: list[dict]) -> None:
@@ -337,7 +340,7 @@ def _restore(run: RunSpec, state) -> tuple[Any, Progress]:
     except checkpoint.CheckpointError as e:
         raise RunError(f"cannot resume {run.run_dir}: {e}") from e
     checkpoint.discard_after(run.run_dir, meta["step"])  # damaged or unfinished newer ones
-    return state, Progress(meta["iteration"], meta["history"], meta["wall_clock_s"])
+    return state, Progress(meta["iteration"], meta["history"], meta["wall_clock_s"], meta.get("pending"))
 
 
 def open_run(run: RunSpec, info: dict, trainer, transform: str | None = None) -> tuple[Any, Progress]:
@@ -387,22 +390,30 @@ def device_description() -> str:
     return f"{len(jax.devices())}x {kind} ({d.platform}), jax {jax.__version__}"
 
 
-def _record(trainer, agent_steps, metrics: dict, ev: dict, iteration: int, wall: float) -> dict:
+def _record(trainer, agent_steps, metrics: dict, ev: dict | None, iteration: int, wall: float) -> dict:
+    """One evaluation point's metrics.jsonl line; ev None: without its evaluation (`_evaluated` adds it)."""
     import numpy as np
 
     from arc_jax import distributed
 
-    per_seed = np.asarray(ev["returns"]).mean(axis=1)
-    return {
+    record = {
         "iteration": iteration,
         "env_steps": int(iteration * trainer.steps_per_iteration) if trainer.algo.learner != "bc" else 0,
         "gradient_steps": int(np.asarray(distributed.fetch(agent_steps))[0]),
-        "eval_return_mean": float(per_seed.mean()),
-        "eval_return_std": float(per_seed.std()),
-        "eval_returns_per_seed": per_seed.tolist(),
         "wall_clock_s": wall,
         **{k: float(np.mean(v)) for k, v in metrics.items() if k != "finite"},
     }
+    return record if ev is None else _evaluated(record, ev)
+
+
+def _evaluated(record: dict, ev: dict) -> dict:
+    import numpy as np
+
+    per_seed = np.asarray(ev["returns"]).mean(axis=1)
+    evaluation = {"eval_return_mean": float(per_seed.mean()), "eval_return_std": float(per_seed.std()),
+                  "eval_returns_per_seed": per_seed.tolist()}
+    head = {k: record[k] for k in ("iteration", "env_steps", "gradient_steps")}
+    return {**head, **evaluation, **{k: v for k, v in record.items() if k not in head}}
 
 
 def _check_finite(metrics: dict, run: RunSpec, trainer, iteration: int) -> None:
@@ -484,56 +495,106 @@ class _Member:
 def _loop(members: list[_Member], trainer, state):
     """Chunks, evaluations, logs and checkpoints until the end of the schedule or the time budget,
     for every member of the group (one run: a group of one). Returns (state, iteration, the last
-    evaluation of every member or None)."""
+    evaluation of every member or None).
+
+    Where the evaluation rides along (`Trainer.evaluates_along`), a chunk returns the evaluation of
+    the state it started from: each point's record waits for the next chunk (`Progress.pending`, kept
+    in the checkpoints), and one evaluation-only pass of the chunk program ends the run."""
     import jax
 
-    from arc_jax import checkpoint, distributed
+    from arc_jax import distributed
 
-    lead = members[0].run
+    lead, along = members[0].run, trainer.evaluates_along
     eval_key = jax.random.PRNGKey(lead.eval_seed)
+    # The key depends on the iteration alone: a resumed run evaluates as an uninterrupted one.
+    key_at = lambda it: jax.random.fold_in(eval_key, it)
     iteration, last_eval = members[0].progress.iteration, None
     bar, t_start = _progress_bar(lead, [m.run.algo for m in members], trainer, iteration), time.time()
     for m in members:
         m.logger = _Logger(m.run)
+    wall = lambda m: m.progress.wall_before + time.time() - t_start
     try:
-        for first, stop in trainer.schedule.chunks(iteration):
-            state, metrics = trainer.chunk(state, first, stop)
+        chunks = trainer.schedule.chunks(iteration)
+        for index, (first, stop) in enumerate(chunks):
+            state, metrics = trainer.chunk(state, first, stop, key_at(first))
             n, iteration = stop - first, stop
             metrics = distributed.fetch(metrics)  # every process gets every seed's metrics
+            first_eval = {"returns": metrics.pop("eval_returns")} if along else None
             for m in members:
                 _check_finite(m.take(metrics), m.run, trainer, iteration)
-            # The key depends on the iteration alone: a resumed run evaluates as an uninterrupted one.
-            last_eval = distributed.evaluate(trainer, state, jax.random.fold_in(eval_key, iteration))
+            if not along:
+                last_eval = distributed.evaluate(trainer, state, key_at(iteration))
             # Stop at the first evaluation past the time budget; a later resume=true goes on.
             out_of_time = lead.time_budget_s is not None and time.time() - t_start > lead.time_budget_s
             out_of_time = distributed.any_process(out_of_time)  # one decision for every process
-            host_state = None
+            last = index == len(chunks) - 1 or out_of_time
             for m in members:
-                wall = m.progress.wall_before + time.time() - t_start
                 record = _record(trainer, m.take(state.agent.steps), m.take(metrics), m.take(last_eval), iteration,
-                                 wall)
-                m.progress.history.append(record)
-                m.logger.log(record, trainer.steps_per_iteration * iteration)
-                if should_checkpoint(m.run, len(m.progress.history), iteration, trainer.total_iterations, out_of_time):
-                    meta = {"iteration": iteration, "history": m.progress.history, "wall_clock_s": wall,
-                            "config_hash": m.info["config_hash"]}
-                    if m.rows is None:  # the whole state (global over several processes: checkpoint.save fetches)
-                        checkpoint.save(m.run.run_dir, iteration, state, meta)
-                        continue
-                    host_state = jax.device_get(state) if host_state is None else host_state
-                    checkpoint.save(m.run.run_dir, iteration, m.take(host_state), meta)
-            bar.set_postfix(ret=f"{record['eval_return_mean']:.3g}", refresh=False)
+                                 wall(m))
+                if along:
+                    _log_pending(m, trainer, first_eval)
+                    m.progress.pending = record
+                else:
+                    _log(m, trainer, record)
+            if not (along and last):  # along, the last state is saved once its evaluation is in
+                _checkpoint(members, trainer, state, iteration, out_of_time, pending=along)
+            if members[0].progress.history:
+                bar.set_postfix(ret=f"{members[0].progress.history[-1]['eval_return_mean']:.3g}", refresh=False)
             bar.update(n * trainer.steps_per_iteration)
             if out_of_time:
                 print(f"time budget of {lead.time_budget_s:.0f} s reached at iteration {iteration}", file=sys.stderr)
                 break
+        if along and (members[0].progress.pending is not None or not chunks):
+            state, last_eval = trainer.evaluate_along(state, iteration, key_at(iteration))
+            last_eval = distributed.fetch(last_eval)
+            for m in members:
+                if m.progress.pending is not None:
+                    m.progress.pending["wall_clock_s"] = wall(m)  # the run's end: its last evaluation included
+                    _log_pending(m, trainer, last_eval)
+            if chunks:
+                _checkpoint(members, trainer, state, iteration, True, pending=False)
     finally:
         bar.close()
         for m in members:
             m.logger.close()
     if last_eval is None:  # resumed a finished run: evaluate once more
-        last_eval = distributed.evaluate(trainer, state, jax.random.fold_in(eval_key, iteration))
+        last_eval = distributed.evaluate(trainer, state, key_at(iteration))
     return state, iteration, last_eval
+
+
+def _log(m: _Member, trainer, record: dict) -> None:
+    m.progress.history.append(record)
+    m.logger.log(record, record["env_steps"] if trainer.algo.learner != "bc" else record["iteration"])
+
+
+def _log_pending(m: _Member, trainer, ev: dict) -> None:
+    """The pending record, now that the evaluation of its state is in (none pending: the state a run
+    starts from, or one whose record is logged already, is not logged again)."""
+    if m.progress.pending is not None:
+        _log(m, trainer, _evaluated(m.progress.pending, m.take(ev)))
+        m.progress.pending = None
+
+
+def _checkpoint(members: list[_Member], trainer, state, iteration: int, out_of_time: bool, pending: bool) -> None:
+    """Each member's checkpoint where the policy asks for one (`should_checkpoint`, counting a pending
+    record as an evaluation), with the history (and pending record) a resume needs."""
+    import jax
+
+    from arc_jax import checkpoint
+
+    host_state = None
+    for m in members:
+        evaluations = len(m.progress.history) + (m.progress.pending is not None)
+        if not should_checkpoint(m.run, evaluations, iteration, trainer.total_iterations, out_of_time):
+            continue
+        meta = {"iteration": iteration, "history": m.progress.history, "wall_clock_s": m.progress.history[-1][
+            "wall_clock_s"] if not pending or m.progress.pending is None else m.progress.pending["wall_clock_s"],
+                "config_hash": m.info["config_hash"], "pending": m.progress.pending if pending else None}
+        if m.rows is None:  # the whole state (global over several processes: checkpoint.save fetches)
+            checkpoint.save(m.run.run_dir, iteration, state, meta)
+            continue
+        host_state = jax.device_get(state) if host_state is None else host_state
+        checkpoint.save(m.run.run_dir, iteration, m.take(host_state), meta)
 
 
 def summarise(run: RunSpec, trainer, info: dict, history: list[dict], last_eval: dict, iteration: int) -> dict:
@@ -564,6 +625,8 @@ def summarise(run: RunSpec, trainer, info: dict, history: list[dict], last_eval:
         # and one initialisation per run)
         "compile_s": trainer.compile_s,
         "compiled_programs": trainer.programs,
+        # "along": each evaluation's episodes stepped with the training envs of the next chunk (eval_along)
+        "evaluation": "along" if trainer.evaluates_along else "apart",
         "config_hash": info["config_hash"],
     }
 

@@ -8,8 +8,7 @@
 # Optional environment: BUDGET_S (default 540 s of stages), STAGES (names below). A stage whose
 # estimate no longer fits is skipped and said so.
 #   learner   benchmarks/learner.py: us per critic step, gail and arc_gail, 1 and 5 seeds, the critic
-#             and loop unroll variants (and the earlier tree's, from .base/, when present); the fastest
-#             arc_gail variant at 5 seeds is written to $OUT/unroll.txt and used by the later stages
+#             and loop unroll variants (and the earlier tree's, from .base/, when present)
 #   e2e       hopper arc_gail, 1M env steps, 5 seeds, through the CLI (results.json, metrics.jsonl)
 #   table     benchmarks/table.py: hopper's seven algorithms x 5 seeds at the env file's 1M (BC: its 300 steps), pairs vmapped
 #   walker    walker2d arc_gail, 5M env steps, 5 seeds, through the CLI
@@ -52,7 +51,6 @@ stage() {
 }
 
 R="$OUT"
-UNROLL="critic_unroll=1 loop_unroll=1"
 if [ -d .base ]; then
   stage learner 120 env PYTHONPATH="/tmp/site:$PWD/.base" python3 benchmarks/learner.py --label before --env hopper \
     --algos gail arc_gail --seeds 1 5 --out "$R/learner_before_gpu.json"
@@ -62,31 +60,19 @@ stage learner 90 python3 benchmarks/learner.py --env hopper --algos arc_gail --s
   --out "$R/learner_gpu.json"
 stage learner 40 python3 benchmarks/learner.py --env hopper --algos arc_gail --seeds 5 --critic-unroll 10 \
   --loop-unroll 4 --out "$R/learner_loop_gpu.json"
-if [ -f "$R/learner_gpu.json" ]; then
-  UNROLL=$(python3 -c "
-import json, os; files = ['$R/learner_gpu.json', '$R/learner_loop_gpu.json']
-rows = [r for f in files if os.path.exists(f) for r in json.load(open(f))['results'] if r['seeds'] == 5]
-best = min(rows, key=lambda r: r['call_s']); print(f\"critic_unroll={best['critic_unroll']} loop_unroll={best['loop_unroll']}\")")
-  echo "$UNROLL" > "$R/unroll.txt"
-  echo "fastest arc_gail learner at 5 seeds: $UNROLL" | tee -a "$LOG"
-fi
-# shellcheck disable=SC2086
 stage e2e 200 python3 -m experiments.run env=hopper algo=arc_gail seeds=5 total_steps=1000000 run_dir=runs/gpu/e2e \
-  progress=false tensorboard=false $UNROLL time_budget_s=$(( BUDGET - ($(date +%s) - START) - 30 ))
+  progress=false tensorboard=false time_budget_s=$(( BUDGET - ($(date +%s) - START) - 30 ))
 for f in results.json metrics.jsonl; do cp runs/gpu/e2e/$f "$R/e2e_$f" 2>/dev/null; done
-# shellcheck disable=SC2086
-stage table 480 python3 benchmarks/table.py --env hopper --seeds 5 --set $UNROLL \
-  --out "$R/table_hopper_gpu.json"
-# shellcheck disable=SC2086
+stage table 480 python3 benchmarks/table.py --env hopper --seeds 5 --out "$R/table_hopper_gpu.json"
 stage walker 500 python3 -m experiments.run env=walker2d algo=arc_gail seeds=5 total_steps=5000000 \
-  run_dir=runs/gpu/walker progress=false tensorboard=false $UNROLL time_budget_s=$(( BUDGET - ($(date +%s) - START) - 30 ))
+  run_dir=runs/gpu/walker progress=false tensorboard=false time_budget_s=$(( BUDGET - ($(date +%s) - START) - 30 ))
 for f in results.json metrics.jsonl; do cp runs/gpu/walker/$f "$R/walker_$f" 2>/dev/null; done
 stage physics 240 python3 -m benchmarks.physics --skip-fidelity --settings brax env --num-envs 128 1024 \
   --out "$R/physics_gpu.json"
 stage throughput 240 python3 -m benchmarks.throughput --env hopper --num-envs 128 --iterations 2 --repeats 3 \
   --act-for sac sarc --out "$R/throughput_gpu.json"
-stage peers 150 python3 -m benchmarks.peers --env hopper --num-envs 128 --updates 8 --steps 40960 --repeats 3 \
-  --out "$R/peers_gpu.json"
+stage peers 300 python3 -m benchmarks.peers --env hopper --num-envs 128 --updates 8 --steps 40960 --repeats 3 \
+  --physics brax env --out "$R/peers_gpu.json"
 stage seeds 150 python3 -m benchmarks.scaling --sweep seeds --num-envs 128 --seeds 1 8 32 \
   --out "$R/scaling_seeds_gpu.json"
 stage envs 200 python3 -m benchmarks.scaling --sweep envs --num-envs 1 16 256 4096 --out "$R/scaling_envs_gpu.json"

@@ -21,31 +21,110 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 
 def _label(payload: dict) -> str:
-    d = payload["device"]
-    return f"{d['device']} (jax {d['jax']})"
+    """The device and jax version: a dict (throughput, peers, scaling), a string (physics, table, which
+    carry jax beside it) or, for the learner, on every row."""
+    d = payload.get("device")
+    if isinstance(d, dict):
+        return f"{d['device']} (jax {d['jax']})"
+    if isinstance(d, str):
+        return d if "jax" in d or "jax" not in payload else f"{d} (jax {payload['jax']})"
+    rows = payload.get("results", [])
+    seen = dict.fromkeys(f"{r['device']} (jax {r.get('jax', '?')})" for r in rows if "device" in r)
+    return ", ".join(seen) or "device not recorded"
+
+
+def _table(rows: Sequence[dict], keys: Sequence[str]) -> list[str]:
+    lines = [" | ".join(keys)]
+    for r in rows:
+        cells = [r.get(k, "") for k in keys]
+        lines.append(" | ".join(f"{c:.4g}" if isinstance(c, float) else str(c) for c in cells))
+    return lines
+
+
+def _figures(payload: dict) -> list[str]:
+    return [f"{k}: {v:.3f}" for k, v in {**payload.get("goals", {}), **payload.get("ratios", {})}.items()]
+
+
+def _solver(options: dict | None) -> str:
+    return "-" if not options else f"{options['solver']} it{options['iterations']} ls{options['ls_iterations']}"
+
+
+def _throughput(payload: dict) -> list[str]:
+    keys = ("algo", "env_steps_per_s", "act_env_steps_per_s", "critic_steps_per_s", "us_per_critic_step", "compile_s")
+    return _table(payload["results"], keys) + _figures(payload)
+
+
+def _peers(payload: dict) -> list[str]:
+    rows = payload["results"]
+    keys = ("peer", "env_steps_per_s", "compile_s", "error")
+    if any("physics" in r for r in rows):  # rows of benchmarks/peers.py --physics: the setting and its solver
+        rows = [{**r, "solver": _solver(r.get("solver_options"))} for r in rows]
+        keys = ("physics", "solver", *keys)
+    skipped = [f"skipped {peer}: {why}" for peer, why in payload.get("skipped", {}).items()]
+    return _table(rows, keys) + skipped + _figures(payload)
+
+
+def _scaling(payload: dict) -> list[str]:
+    keys = ("num_envs", "seeds", "env_steps_per_s", "env_steps_per_s_all_seeds", "cost_vs_one_seed", "compile_s",
+            "peak_mib")
+    return _table(payload["results"], keys) + _figures(payload)
+
+
+def _learner(payload: dict) -> list[str]:
+    keys = ("label", "algo", "seeds", "critic_unroll", "loop_unroll", "us_per_critic_step")
+    return _table(payload["results"], keys)
+
+
+def _physics(payload: dict) -> list[str]:
+    """benchmarks/physics.py: per task and setting, its solver options and ms per vectorised step."""
+    rows = []
+    for task, entries in payload["tasks"].items():
+        for setting, entry in entries.items():
+            row = {"task": task, "setting": setting, "solver": _solver(entry["physics"])}
+            if "same_as" in entry:
+                rows.append({**row, "num_envs": f"= {entry['same_as']}"})
+            elif not entry.get("speed"):
+                rows.append({**row, "num_envs": "speed not measured"})
+            rows += [{**row, **speed} for speed in entry.get("speed", [])]
+    return _table(rows, ("task", "setting", "solver", "num_envs", "ms_per_vector_step", "env_steps_per_s"))
+
+
+def _learning_table(payload: dict) -> list[str]:
+    """benchmarks/table.py: per algorithm, its last evaluation's return over the seeds."""
+    rows = []
+    for algo, entry in payload["algos"].items():
+        last = (entry["evaluations"] or [{}])[-1]
+        returns = last.get("returns_per_seed", [])
+        mean = sum(returns) / len(returns) if returns else ""
+        rows.append({"algo": algo, "evaluations": len(entry["evaluations"]), "env_steps": last.get("env_steps", ""),
+                     "return_mean": mean, "returns_per_seed": " ".join(f"{x:.0f}" for x in returns)})
+    return _table(rows, ("algo", "evaluations", "env_steps", "return_mean", "returns_per_seed"))
+
+
+SUMMARIES = {"throughput": _throughput, "peers": _peers, "scaling-envs": _scaling, "scaling-seeds": _scaling,
+             "learner": _learner, "benchmarks.physics": _physics, "table": _learning_table}
 
 
 def summarise(files: Sequence[str]) -> None:
-    """One short table per benchmark file: the figures RESULTS.md quotes."""
+    """One short table per benchmark file: the figures RESULTS.md quotes. A file of another kind, or
+    not of the shape its kind writes, gets one line saying it was skipped."""
     for path in files:
-        with open(path) as f:
-            payload = json.load(f)
-        kind, rows = payload["benchmark"], payload["results"]
-        print(f"## {kind}: {_label(payload)}  [{path}]")
-        if kind == "throughput":
-            keys = ("algo", "env_steps_per_s", "act_env_steps_per_s", "critic_steps_per_s", "us_per_critic_step",
-                    "compile_s")
-        elif kind == "peers":
-            keys = ("peer", "env_steps_per_s", "compile_s", "error")
-        else:
-            keys = ("num_envs", "seeds", "env_steps_per_s", "env_steps_per_s_all_seeds", "cost_vs_one_seed",
-                    "compile_s", "peak_mib")
-        print(" | ".join(keys))
-        for r in rows:
-            cells = [r.get(k, "") for k in keys]
-            print(" | ".join(f"{c:.4g}" if isinstance(c, float) else str(c) for c in cells))
-        for k, v in {**payload.get("goals", {}), **payload.get("ratios", {})}.items():
-            print(f"{k}: {v:.3f}")
+        try:
+            with open(path) as f:
+                payload = json.load(f)
+        except (OSError, ValueError) as e:
+            print(f"## skipped {path}: cannot be read as JSON ({type(e).__name__})\n")
+            continue
+        kind = payload.get("benchmark") if isinstance(payload, dict) else None
+        if kind not in SUMMARIES:
+            print(f"## skipped {path}: not a benchmark file this summary knows (benchmark: {kind})\n")
+            continue
+        try:  # built whole before printing, so a file of an unexpected shape prints only its skip line
+            lines = [f"## {kind}: {_label(payload)}  [{path}]", *SUMMARIES[kind](payload)]
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError) as e:
+            print(f"## skipped {path}: a '{kind}' file of an unexpected shape ({type(e).__name__}: {e})\n")
+            continue
+        print("\n".join(lines))
         print()
 
 

@@ -108,7 +108,8 @@ def algo_config(
 ) -> TrainConfig:
     """`algo`'s settings as the CLI composes them for `env` (experiments/conf: the algo file's learning
     rates, alpha, reward scale and critic steps; the env file's per-family overrides), at the given
-    schedule and sizes; the warm-up acts with the policy, so it times the real acting path."""
+    schedule and sizes; the warm-up acts with the policy, so it times the real acting path. The
+    evaluation stays apart (eval_along off): the timed chunks train only, as the peers' do."""
     from experiments.run import compose
 
     cfg = compose([f"env={env}", f"algo={algo}", "run_dir=/tmp/throughput-bench"]).config
@@ -124,6 +125,7 @@ def algo_config(
         learn_alpha=learn_alpha,
         critic_steps=critic_steps or cfg.critic_steps,
         expert_episodes=1,
+        eval_along=False,
     )
 
 

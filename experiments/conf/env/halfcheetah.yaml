@@ -14,7 +14,11 @@ min_steps: 5000
 replay_size: 200000
 total_steps: 3000000
 expert_episodes: 1
-eval_every: 50000
+# The reference evaluates once per epoch of 100k env steps (configs/samples/agents/arc_ail.yml:75
+# num_steps_per_epoch, baselines/adv_smm.py:194-216). A chunk of 100 iterations holds 1000 steps per
+# env, one episode: the evaluation rides along the next chunk's acting (eval_along, arc_jax/acting.py).
+eval_every: 100000
+eval_along: true
 # HalfCheetah's entropy weight (SPEC section 4; the reference's arc_ail_halfcheetah.yml and
 # standard_ail_halfcheetah.yml sac.alpha: 0.05) for every family that uses alpha.
 # The reference code's Mujoco choices (Ankur-Deka/Actor-Residual-Critic, HEAD, configs/samples/agents/

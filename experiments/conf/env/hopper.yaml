@@ -14,7 +14,11 @@ min_steps: 5000
 replay_size: 200000
 total_steps: 1000000
 expert_episodes: 1
-eval_every: 50000
+# The reference evaluates once per epoch of 100k env steps (configs/samples/agents/arc_ail.yml:75
+# num_steps_per_epoch, baselines/adv_smm.py:194-216). A chunk of 100 iterations holds 1000 steps per
+# env, one episode: the evaluation rides along the next chunk's acting (eval_along, arc_jax/acting.py).
+eval_every: 100000
+eval_along: true
 # The reference code's Mujoco choices (Ankur-Deka/Actor-Residual-Critic, HEAD, configs/samples/agents/
 # arc_ail.yml, arc_ail_halfcheetah.yml, standard_ail*.yml; each setting labelled where it lives there),
 # except one that is ours because docs/RESULTS.md measured it better:

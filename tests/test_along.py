@@ -1,0 +1,110 @@
+"""The evaluation riding along the training chunks (`eval_along`): the same returns as the separate
+rollout, training untouched, one program fewer, and resumes through the record a chunk holds back."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import jax
+import numpy as np
+import pytest
+
+from arc_jax import checkpoint
+from arc_jax.runs import prepare
+from experiments import run as run_cli
+from experiments.run import compose
+
+# driving1d: 50-step episodes; 5 envs x 10 steps per iteration, 6 iterations per chunk = 60 steps per
+# env, so a chunk holds an episode; 900 env steps = 3 chunks (iterations 6, 12, 18).
+TOY = ["env=driving1d", "algo=sac", "seeds=2", "num_envs=5", "train_every=50", "loops=2", "min_steps=100",
+       "replay_size=2000", "hidden=[16,16]", "eval_episodes=3", "eval_every=300", "total_steps=900",
+       "progress=false", "tensorboard=false"]
+
+
+def _trainer(along: bool, *extra: str):
+    run = compose([*TOY, "run_dir=/tmp/unused", f"eval_along={str(along).lower()}", *extra])
+    return prepare(run)[2]
+
+
+def _leaves_equal(a, b) -> bool:
+    return all(np.array_equal(x, y) for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b),
+                                                      strict=True))
+
+
+def test_a_chunk_evaluates_its_first_state_as_the_separate_rollout_does():
+    along, apart = _trainer(True), _trainer(False)
+    assert along.parts.eval_rows == 3 and apart.parts.eval_rows == 0
+    s_along, s_apart = along.init([0, 1]), apart.init([0, 1])
+    key = jax.random.PRNGKey(4)
+    for first, stop in along.schedule.chunks(0)[:2]:
+        expected = apart.evaluate(s_apart, jax.random.fold_in(key, first))["returns"]
+        s_along, m_along = along.chunk(s_along, first, stop, jax.random.fold_in(key, first))
+        s_apart, m_apart = apart.chunk(s_apart, first, stop)
+        np.testing.assert_allclose(np.asarray(m_along["eval_returns"]), expected, rtol=1e-6, atol=1e-6)
+        # The training part is that of the run without it, to the bit.
+        assert _leaves_equal(jax.device_get(s_along.agent), jax.device_get(s_apart.agent))
+        assert _leaves_equal(jax.device_get(s_along.buffer), jax.device_get(s_apart.buffer))
+        np.testing.assert_array_equal(m_along["critic_loss"], m_apart["critic_loss"])
+    # The evaluation-only pass: the same returns as the rollout, the training state kept.
+    at = along.schedule.chunks(0)[1][1]
+    before = jax.device_get(s_along)
+    s_after, evaluation = along.evaluate_along(s_along, at, jax.random.fold_in(key, at))
+    expected = apart.evaluate(s_apart, jax.random.fold_in(key, at))["returns"]
+    np.testing.assert_allclose(np.asarray(evaluation["returns"]), expected, rtol=1e-6, atol=1e-6)
+    after = jax.device_get(s_after)
+    for part in ("agent", "buffer", "episode_step", "episode_return", "rng", "env_steps", "iterations"):
+        assert _leaves_equal(getattr(after, part), getattr(before, part)), part
+    train_obs = lambda s: np.asarray(s.env_state.obs)[:, :5]  # the 5 training envs' rows
+    np.testing.assert_array_equal(train_obs(after), train_obs(before))
+    assert along.programs == 2 and along.trace_count == 1  # initialisation and the chunk, nothing else
+
+
+def test_along_needs_a_chunk_that_holds_an_episode():
+    assert _trainer(True, "eval_every=200").parts.eval_rows == 0  # 4 iterations x 10 steps < 50: apart
+    assert _trainer(True, "algo=bc", "total_steps=40", "eval_every=20").parts.eval_rows == 0  # BC does not act
+
+
+def _records(run_dir):
+    return [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+
+def _same(a, b, keys=("iteration", "env_steps", "gradient_steps")):
+    ra, rb = _records(a), _records(b)
+    assert [[r[k] for k in keys] for r in ra] == [[r[k] for k in keys] for r in rb]
+    for key in ("eval_returns_per_seed", "critic_loss", "train_return"):
+        np.testing.assert_allclose([r[key] for r in rb], [r[key] for r in ra], rtol=1e-5, atol=1e-5)
+    res_a, res_b = (json.loads((d / "results.json").read_text()) for d in (a, b))
+    np.testing.assert_allclose(res_b["eval_returns_per_seed"], res_a["eval_returns_per_seed"], rtol=1e-5, atol=1e-5)
+    return res_a, res_b
+
+
+@pytest.fixture(scope="module")
+def along_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("along") / "run"
+    assert run_cli.main([*TOY, "eval_along=true", f"run_dir={run_dir}"]) == 0
+    return run_dir
+
+
+def test_a_run_along_logs_what_a_run_apart_logs(along_run, tmp_path):
+    apart = tmp_path / "apart"
+    assert run_cli.main([*TOY, "eval_along=false", f"run_dir={apart}"]) == 0
+    res_apart, res_along = _same(apart, along_run)
+    assert [r["iteration"] for r in _records(along_run)] == [6, 12, 18]
+    assert (res_along["evaluation"], res_along["compiled_programs"]) == ("along", 2)
+    assert (res_apart["evaluation"], res_apart["compiled_programs"]) == ("apart", 3)
+    assert res_along["completed"] and res_along["total_env_steps"] == 900
+
+
+def test_resume_from_a_checkpoint_whose_record_waits_for_the_next_chunk(along_run, tmp_path):
+    run_dir = tmp_path / "run"
+    shutil.copytree(along_run, run_dir)
+    assert checkpoint.all_steps(str(run_dir)) == [12, 18]
+    meta = json.loads((run_dir / "checkpoints" / "meta-12.json").read_text())
+    assert meta["pending"]["iteration"] == 12 and [r["iteration"] for r in meta["history"]] == [6]
+    shutil.rmtree(run_dir / "checkpoints" / "18")  # the run as killed after the checkpoint at 12
+    (run_dir / "checkpoints" / "meta-18.json").unlink()
+    (run_dir / "results.json").unlink()
+    assert run_cli.main([f"run_dir={run_dir}", "resume=true", "progress=false"]) == 0
+    _same(along_run, run_dir)
+    assert checkpoint.all_steps(str(run_dir)) == [12, 18]

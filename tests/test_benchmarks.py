@@ -1,0 +1,85 @@
+"""The benchmark scripts' plumbing, not their timings: `benchmarks.plot --summary` on every kind of
+file the benchmarks write (and on files it must skip), and `benchmarks.peers`' physics settings (each
+peer's env reads back the solver options its setting names; a wrong one is refused)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+
+import pytest
+
+from benchmarks import plot
+
+
+def _write(tmp_path, name: str, payload) -> str:
+    path = tmp_path / name
+    path.write_text(payload if isinstance(payload, str) else json.dumps(payload))
+    return str(path)
+
+
+def test_summary_reads_every_kind_and_skips_the_rest(tmp_path, capsys):
+    options = {"solver": "newton", "iterations": 4, "ls_iterations": 4}
+    files = [
+        _write(tmp_path, "learner.json", {"benchmark": "learner", "command": "x", "results": [
+            {"label": "today", "algo": "arc_gail", "seeds": 5, "critic_unroll": 10, "loop_unroll": 1,
+             "us_per_critic_step": 103.8, "device": "NVIDIA H200", "jax": "0.11.2"}]}),
+        _write(tmp_path, "physics.json", {
+            "benchmark": "benchmarks.physics", "command": "x", "device": "1x NVIDIA H200 (gpu), jax 0.11.2",
+            "settings": {"brax": None, "env": "the env file's physics"}, "tasks": {"hopper": {
+                "brax": {"physics": {**options, "ls_iterations": 50},
+                         "speed": [{"num_envs": 128, "ms_per_vector_step": 9.89, "env_steps_per_s": 12940.0}]},
+                "env": {"physics": options, "same_as": "brax"}}}}),
+        _write(tmp_path, "peers.json", {
+            "benchmark": "peers", "device": {"device": "cpu", "jax": "0.10.2"}, "skipped": {"rejax": "not installed"},
+            "results": [{"physics": "env", "solver_options": options, "peer": "ours", "env_steps_per_s": 1200.0,
+                         "compile_s": 40.0}], "ratios": {"ours/brax (physics=env)": 1.5}}),
+        _write(tmp_path, "e2e_results.json", {"env": "hopper", "algo": "arc_gail"}),
+        _write(tmp_path, "learner_odd.json", {"benchmark": "learner", "rows": []}),
+        _write(tmp_path, "broken.json", "{not json"),
+    ]
+    plot.summarise(files)
+    out = capsys.readouterr().out
+    assert "## learner: NVIDIA H200 (jax 0.11.2)" in out
+    assert "today | arc_gail | 5 | 10 | 1 | 103.8" in out
+    assert "hopper | brax | newton it4 ls50 | 128 | 9.89 | 1.294e+04" in out
+    assert "hopper | env | newton it4 ls4 | = brax" in out
+    assert "env | newton it4 ls4 | ours | 1200 | 40 | " in out
+    assert "skipped rejax: not installed" in out
+    assert "ours/brax (physics=env): 1.500" in out
+    skipped = [line for line in out.splitlines() if line.startswith("## skipped")]
+    assert len(skipped) == 3
+    for name in ("e2e_results.json", "learner_odd.json", "broken.json"):
+        assert sum(name in line for line in skipped) == 1
+    assert "Traceback" not in out
+
+
+def test_peer_envs_step_with_the_named_physics():
+    import brax.envs
+
+    from benchmarks import peers
+
+    brax_own, env_file = (peers.resolve_physics("hopper", "mjx", s) for s in ("brax", "env"))
+    assert brax_own.options is None
+    assert brax_own.expected == {"solver": "newton", "iterations": 4, "ls_iterations": 50}
+    assert env_file.expected == {"solver": "newton", "iterations": 4, "ls_iterations": 4}  # conf/env/hopper.yaml
+    for physics in (brax_own, env_file):
+        env = peers.peer_env("hopper", "mjx", physics)
+        # Brax's trainer wraps the env it is given; the wrapped env reads back the same options.
+        wrapped = brax.envs.training.wrap(env, episode_length=1000, action_repeat=1, randomization_fn=None)
+        assert peers.stepped_solver("brax", [env, wrapped], physics) == physics.expected
+    with pytest.raises(RuntimeError, match="not physics=env"):
+        peers.stepped_solver("brax", [peers.peer_env("hopper", "mjx", brax_own)], env_file)
+
+
+def test_peers_skips_rejax_in_one_line_when_it_is_missing(tmp_path, capsys, monkeypatch):
+    from benchmarks import peers
+
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "rejax" else find_spec(name, *a))
+    result = peers.main(["--peers", "rejax", "--physics", "env", "--out", str(tmp_path / "peers.json")])
+    out = capsys.readouterr().out
+    assert [line for line in out.splitlines() if "rejax" in line and not line.startswith("wrote")] == [
+        "rejax: not installed (pip install rejax==0.1.3 gymnax==0.0.9); skipping that peer"]
+    assert result["results"] == [] and "rejax" in result["skipped"]
+    assert json.loads((tmp_path / "peers.json").read_text())["skipped"] == result["skipped"]
