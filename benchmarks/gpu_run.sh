@@ -6,7 +6,8 @@
 #   run(command="STAGES='learner e2e' bash benchmarks/gpu_run.sh", carry=[".whl", ".base"], timeout_s=600)
 #   run(command="STAGES=table bash benchmarks/gpu_run.sh", carry=[".whl"], timeout_s=600)
 # Optional environment: BUDGET_S (default 540 s of stages), STAGES (names below). A stage whose
-# estimate no longer fits is skipped and said so.
+# estimate no longer fits is skipped and said so. JAX_COMPILATION_CACHE_DIR=runs/.jax_cache keeps the
+# compiled programs for a later call on the same machine (a resumed run; its compile_s then drops).
 #   learner   benchmarks/learner.py: us per critic step, gail and arc_gail, 1 and 5 seeds, the critic
 #             and loop unroll variants (and the earlier tree's, from .base/, when present)
 #   e2e       hopper arc_gail, 1M env steps, 5 seeds, through the CLI (results.json, metrics.jsonl)
