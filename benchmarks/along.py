@@ -67,10 +67,10 @@ def compare(along, apart, seeds: int, chunks: int) -> list[dict]:
         s_along, metrics = along.chunk(s_along, first, stop, k)
         s_apart, _ = apart.chunk(s_apart, first, stop)
         got = np.asarray(metrics["eval_returns"])
-        actor = max(float(jnp.max(jnp.abs(a - b))) for a, b in zip(
-            jax.tree_util.tree_leaves(s_along.agent.actor_params), jax.tree_util.tree_leaves(s_apart.agent.actor_params),
-            strict=True))
-        rows.append({"first": first, "returns_along": got.mean(-1).tolist(), "returns_apart": expected.mean(-1).tolist(),
+        leaves = [jax.tree_util.tree_leaves(s.agent.actor_params) for s in (s_along, s_apart)]
+        actor = max(float(jnp.max(jnp.abs(a - b))) for a, b in zip(*leaves, strict=True))
+        rows.append({"first": first, "returns_along": got.mean(-1).tolist(),
+                     "returns_apart": expected.mean(-1).tolist(),
                      "max_abs_return_diff": float(np.abs(got - expected).max()), "max_abs_actor_diff": actor})
         print(rows[-1], flush=True)
     return rows
