@@ -22,6 +22,13 @@ training iteration, acting and learning, or nothing past `stop`) is chosen by `l
 iteration index. The index is the same for every member and is not vmapped, so each cond stays a
 branch (members never pay for both sides) and every chunk, whatever its part of the schedule, is
 the same program: a run compiles one training program, one evaluation and one initialisation.
+
+With `eval_along` (where a chunk holds an episode), the evaluation has no program of its own: a
+chunk also steps `eval_episodes` episodes per member of the deterministic policy it started with,
+as extra rows of the same vectorised env step, and returns their returns (`eval_returns`); the host
+loop (`arc_jax.runs`) logs each point's record once the next chunk has evaluated it, and ends a run
+with `Trainer.evaluate_along`, the chunk program with every iteration past its stop. Past the stop
+an iteration then still acts, for the evaluation's rows only.
 """
 
 from __future__ import annotations

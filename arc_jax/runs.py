@@ -621,8 +621,8 @@ def summarise(run: RunSpec, trainer, info: dict, history: list[dict], last_eval:
         "completed": iteration >= trainer.total_iterations,
         "gradient_steps": int(history[-1]["gradient_steps"]) if history else 0,
         "device": device_description(),
-        # this process's XLA compilation: seconds and programs (one training chunk, one evaluation
-        # and one initialisation per run)
+        # this process's XLA compilation: seconds and programs (one training chunk and one
+        # initialisation per run, and one evaluation unless it rides along)
         "compile_s": trainer.compile_s,
         "compiled_programs": trainer.programs,
         # "along": each evaluation's episodes stepped with the training envs of the next chunk (eval_along)
