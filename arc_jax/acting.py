@@ -47,8 +47,12 @@ def act(parts: Parts, state: TrainState, random_actions: jax.Array, along=None):
         start, eval_key, active = along
         reset_keys = jnp.concatenate([reset_keys, jax.random.split(eval_key, e)])
     fresh = jax.vmap(env.reset)(reset_keys)
+    # Envs not started yet (episode_step -1: the run's first iteration) start from `fresh`, and so do
+    # the evaluation's rows at its start.
+    starting = state.episode_step < 0
+    env_state = tree_where(jnp.concatenate([starting, jnp.full((e,), start)]) if e else starting, fresh, env_state)
+    episode_step = jnp.maximum(state.episode_step, 0)
     if e:
-        env_state = tree_where((jnp.arange(n + e) >= n) & start, fresh, env_state)
         eval_actor = jax.tree_util.tree_map(lambda new, old: jnp.where(start, new, old),
                                             state.agent.actor_params, state.eval_actor)
         evaluation = {"eval_return": jnp.where(start, 0.0, state.eval_return),
@@ -81,7 +85,7 @@ def act(parts: Parts, state: TrainState, random_actions: jax.Array, along=None):
             evaluation = _evaluation_step(parts, evaluation, next_state.reward[n:], next_state.done[n:])
         return (env_state, episode_step, episode_return, evaluation), (transition, finished)
 
-    carry = (env_state, state.episode_step, state.episode_return, evaluation)
+    carry = (env_state, episode_step, state.episode_return, evaluation)
     carry, (transitions, (return_sum, count)) = jax.lax.scan(env_step, carry, jax.random.split(k_steps, n_steps))
     flat = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), transitions)
     acted = {"env_state": carry[0], "episode_step": carry[1], "episode_return": carry[2], "rng": rng,

@@ -33,7 +33,7 @@ class TrainState:
     disc: DiscState | None
     buffer: replay.BufferState
     env_state: object  # brax State, leaves [num_envs (+ eval_rows), ...]: training envs, then evaluation's
-    episode_step: jax.Array  # [num_envs] int32
+    episode_step: jax.Array  # [num_envs] int32; -1: not started (a run's first iteration resets it)
     episode_return: jax.Array  # [num_envs]
     obs_mean: jax.Array  # [obs_dim]: the expert normaliser, fixed for the run
     obs_std: jax.Array  # [obs_dim]
@@ -178,10 +178,11 @@ def init_state(parts: Parts, key: jax.Array, reward_id: jax.Array) -> TrainState
     )
     capacity = 1 if parts.algo.learner == "bc" else parts.cfg.replay_size
     n, e = parts.cfg.num_envs, parts.eval_rows
-    # The evaluation's rows get their starts at each chunk's first iteration; placeholders until then.
-    env_keys = jax.random.split(k_env, n)
-    if e:
-        env_keys = jnp.concatenate([env_keys, jax.random.split(jax.random.fold_in(k_env, 1), e)])
+    # Placeholders of the env states' shapes: every training env starts (episode_step -1) from the
+    # first iteration's fresh reset states, the evaluation's rows at each chunk's first iteration, so
+    # the initialisation holds no physics to compile.
+    shapes = jax.eval_shape(parts.env.reset, k_env)
+    env_state = jax.tree_util.tree_map(lambda x: jnp.zeros((n + e,) + x.shape, x.dtype), shapes)
     along = {} if e == 0 else {
         "eval_actor": jax.tree_util.tree_map(jnp.zeros_like, agent.actor_params),
         "eval_return": jnp.zeros((e,)),
@@ -192,8 +193,8 @@ def init_state(parts: Parts, key: jax.Array, reward_id: jax.Array) -> TrainState
         agent=agent,
         disc=None if parts.disc is None else parts.disc.init(k_disc, obs_dim + act_dim),
         buffer=replay.init(capacity, example),
-        env_state=jax.vmap(parts.env.reset)(env_keys),
-        episode_step=jnp.zeros((n,), jnp.int32),
+        env_state=env_state,
+        episode_step=jnp.full((n,), -1, jnp.int32),
         episode_return=jnp.zeros((n,)),
         obs_mean=parts.obs_mean,
         obs_std=parts.obs_std,

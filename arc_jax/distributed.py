@@ -228,22 +228,23 @@ def init_state(trainer, seeds: list[int], devices=1, transforms: list[str] | Non
         return jax.tree_util.tree_map(
             lambda x: jax.make_array_from_process_local_data(sharding, x, (len(seeds),) + x.shape[1:]), local
         )
-    num_envs = trainer.cfg.num_envs
-    if num_envs % len(devs):
+    num_envs, rows = trainer.cfg.num_envs, trainer.cfg.num_envs + trainer.parts.eval_rows  # + evaluation's rows
+    if num_envs % len(devs) or rows % len(devs):
+        along = f" (with eval_along's {trainer.parts.eval_rows} evaluation rows: {rows})" if rows != num_envs else ""
         raise SettingError(
-            f"{len(seeds)} seed(s) and {num_envs} envs cannot be split evenly over the job's {len(devs)} devices "
-            f"({procs} processes); use a multiple of {len(devs)} for seeds or for num_envs"
+            f"{len(seeds)} seed(s) and {num_envs} envs{along} cannot be split evenly over the job's {len(devs)} "
+            f"devices ({procs} processes); use a multiple of {len(devs)} for seeds or for num_envs (and eval_episodes)"
         )
     mesh = Mesh(np.array(devs), ("envs",))
     replicated = NamedSharding(mesh, PartitionSpec())
     by_env = NamedSharding(mesh, PartitionSpec(None, "envs"))
     local = jax.device_get(trainer.init(seeds, transforms))
-    block = num_envs // procs
     env_part = {"env_state", "episode_step", "episode_return"}
 
     def place(x, sharded: bool):
         if not sharded:
             return jax.make_array_from_process_local_data(replicated, x, x.shape)
+        block = x.shape[1] // procs  # num_envs, or num_envs + the evaluation's rows (env_state)
         return jax.make_array_from_process_local_data(by_env, x[:, me * block:(me + 1) * block], x.shape)
 
     fields = {}

@@ -49,11 +49,13 @@ def place_on_devices(state, devices=1):
     if seeds % len(devs) == 0:
         return jax.device_put(state, seed_sharding(devs))
     env_state = getattr(state, "env_state", None)
-    num_envs = jax.tree_util.tree_leaves(env_state)[0].shape[1] if env_state is not None else 0
-    if not num_envs or num_envs % len(devs):
+    num_envs = state.episode_step.shape[1] if env_state is not None else 0
+    rows = jax.tree_util.tree_leaves(env_state)[0].shape[1] if env_state is not None else 0  # + evaluation's
+    if not num_envs or num_envs % len(devs) or rows % len(devs):
+        along = f" (with eval_along's {rows - num_envs} evaluation rows: {rows})" if rows != num_envs else ""
         raise ValueError(
-            f"{seeds} seed(s) and {num_envs} envs cannot be split evenly over {len(devs)} devices; "
-            "use a multiple of the device count for seeds or for num_envs"
+            f"{seeds} seed(s) and {num_envs} envs{along} cannot be split evenly over {len(devs)} devices; "
+            "use a multiple of the device count for seeds or for num_envs (and eval_episodes)"
         )
     mesh = Mesh(np.array(devs), ("envs",))
     replicated = NamedSharding(mesh, PartitionSpec())
