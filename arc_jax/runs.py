@@ -537,7 +537,7 @@ def _loop(members: list[_Member], trainer, state):
                 else:
                     _log(m, trainer, record)
             if not (along and last):  # along, the last state is saved once its evaluation is in
-                _checkpoint(members, trainer, state, iteration, out_of_time, pending=along)
+                _checkpoint(members, trainer, state, iteration, out_of_time)
             if members[0].progress.history:
                 bar.set_postfix(ret=f"{members[0].progress.history[-1]['eval_return_mean']:.3g}", refresh=False)
             bar.update(n * trainer.steps_per_iteration)
@@ -552,7 +552,7 @@ def _loop(members: list[_Member], trainer, state):
                     m.progress.pending["wall_clock_s"] = wall(m)  # the run's end: its last evaluation included
                     _log_pending(m, trainer, last_eval)
             if chunks:
-                _checkpoint(members, trainer, state, iteration, True, pending=False)
+                _checkpoint(members, trainer, state, iteration, True)
     finally:
         bar.close()
         for m in members:
@@ -575,9 +575,10 @@ def _log_pending(m: _Member, trainer, ev: dict) -> None:
         m.progress.pending = None
 
 
-def _checkpoint(members: list[_Member], trainer, state, iteration: int, out_of_time: bool, pending: bool) -> None:
+def _checkpoint(members: list[_Member], trainer, state, iteration: int, out_of_time: bool) -> None:
     """Each member's checkpoint where the policy asks for one (`should_checkpoint`, counting a pending
-    record as an evaluation), with the history (and pending record) a resume needs."""
+    record as an evaluation), with the history and the pending record (if any) a resume needs; its
+    wall clock is that of the newest record, pending or logged."""
     import jax
 
     from arc_jax import checkpoint
@@ -587,9 +588,9 @@ def _checkpoint(members: list[_Member], trainer, state, iteration: int, out_of_t
         evaluations = len(m.progress.history) + (m.progress.pending is not None)
         if not should_checkpoint(m.run, evaluations, iteration, trainer.total_iterations, out_of_time):
             continue
-        meta = {"iteration": iteration, "history": m.progress.history, "wall_clock_s": m.progress.history[-1][
-            "wall_clock_s"] if not pending or m.progress.pending is None else m.progress.pending["wall_clock_s"],
-                "config_hash": m.info["config_hash"], "pending": m.progress.pending if pending else None}
+        newest = m.progress.pending or m.progress.history[-1]
+        meta = {"iteration": iteration, "history": m.progress.history, "wall_clock_s": newest["wall_clock_s"],
+                "config_hash": m.info["config_hash"], "pending": m.progress.pending}
         if m.rows is None:  # the whole state (global over several processes: checkpoint.save fetches)
             checkpoint.save(m.run.run_dir, iteration, state, meta)
             continue

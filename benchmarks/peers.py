@@ -46,6 +46,7 @@ from collections.abc import Sequence
 import jax
 import numpy as np
 
+from benchmarks.plot import solver_text
 from benchmarks.throughput import (
     RESULTS_DIR,
     algo_config,
@@ -128,10 +129,6 @@ def stepped_solver(peer: str, envs: Sequence, physics: Physics) -> dict | None:
     if not seen or wrong:
         raise RuntimeError(f"{peer} steps with {wrong or 'no env'}, not physics={physics.setting}'s {physics.expected}")
     return seen[0]
-
-
-def _solver_text(options: dict | None) -> str:
-    return "-" if not options else f"{options['solver']} it{options['iterations']} ls{options['ls_iterations']}"
 
 
 # -- Brax ----------------------------------------------------------------------------------------
@@ -283,7 +280,7 @@ def _print_rows(rows: Sequence[dict]) -> None:
     if not rows:
         print("no peer measured")
         return
-    print_table([{**r, "solver": _solver_text(r.get("solver_options"))} for r in rows], TABLE_KEYS)
+    print_table([{**r, "solver": solver_text(r.get("solver_options"))} for r in rows], TABLE_KEYS)
 
 
 def main(argv: Sequence[str] | None = None) -> dict:

@@ -45,7 +45,8 @@ def _figures(payload: dict) -> list[str]:
     return [f"{k}: {v:.3f}" for k, v in {**payload.get("goals", {}), **payload.get("ratios", {})}.items()]
 
 
-def _solver(options: dict | None) -> str:
+def solver_text(options: dict | None) -> str:
+    """MJX solver options in a table cell: "newton it4 ls4" ("-" for none)."""
     return "-" if not options else f"{options['solver']} it{options['iterations']} ls{options['ls_iterations']}"
 
 
@@ -58,7 +59,7 @@ def _peers(payload: dict) -> list[str]:
     rows = payload["results"]
     keys = ("peer", "env_steps_per_s", "compile_s", "error")
     if any("physics" in r for r in rows):  # rows of benchmarks/peers.py --physics: the setting and its solver
-        rows = [{**r, "solver": _solver(r.get("solver_options"))} for r in rows]
+        rows = [{**r, "solver": solver_text(r.get("solver_options"))} for r in rows]
         keys = ("physics", "solver", *keys)
     skipped = [f"skipped {peer}: {why}" for peer, why in payload.get("skipped", {}).items()]
     return _table(rows, keys) + skipped + _figures(payload)
@@ -80,7 +81,7 @@ def _physics(payload: dict) -> list[str]:
     rows = []
     for task, entries in payload["tasks"].items():
         for setting, entry in entries.items():
-            row = {"task": task, "setting": setting, "solver": _solver(entry["physics"])}
+            row = {"task": task, "setting": setting, "solver": solver_text(entry["physics"])}
             if "same_as" in entry:
                 rows.append({**row, "num_envs": f"= {entry['same_as']}"})
             elif not entry.get("speed"):
