@@ -3,6 +3,7 @@ rollout, training untouched, one program fewer, and resumes through the record a
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 
@@ -11,7 +12,9 @@ import numpy as np
 import pytest
 
 from arc_jax import checkpoint
+from arc_jax.loop import Trainer
 from arc_jax.runs import prepare
+from envs import driving1d
 from experiments import run as run_cli
 from experiments.run import compose
 
@@ -22,9 +25,15 @@ TOY = ["env=driving1d", "algo=sac", "seeds=2", "num_envs=5", "train_every=50", "
        "progress=false", "tensorboard=false"]
 
 
-def _trainer(along: bool, *extra: str):
+def _trainer(along: bool, *extra: str, start_noise: float = 0.0):
+    """The CLI's trainer for TOY; start_noise > 0: the driving toy with random starts, so that the
+    evaluation's starts depend on its key."""
     run = compose([*TOY, "run_dir=/tmp/unused", f"eval_along={str(along).lower()}", *extra])
-    return prepare(run)[2]
+    spec, demos, trainer, _ = prepare(run)
+    if not start_noise:
+        return trainer
+    noisy = dataclasses.replace(spec, env=driving1d.Driving1D(start_noise=start_noise, terminate_at_goal=True))
+    return Trainer(noisy, run.config, demos)
 
 
 def _leaves_equal(a, b) -> bool:
@@ -33,12 +42,14 @@ def _leaves_equal(a, b) -> bool:
 
 
 def test_a_chunk_evaluates_its_first_state_as_the_separate_rollout_does():
-    along, apart = _trainer(True), _trainer(False)
+    along, apart = _trainer(True, start_noise=0.5), _trainer(False, start_noise=0.5)
     assert along.parts.eval_rows == 3 and apart.parts.eval_rows == 0
     s_along, s_apart = along.init([0, 1]), apart.init([0, 1])
     key = jax.random.PRNGKey(4)
     for first, stop in along.schedule.chunks(0)[:2]:
         expected = apart.evaluate(s_apart, jax.random.fold_in(key, first))["returns"]
+        # The starts matter: another key's episodes return otherwise.
+        assert not np.allclose(apart.evaluate(s_apart, jax.random.fold_in(key, first + 1))["returns"], expected)
         s_along, m_along = along.chunk(s_along, first, stop, jax.random.fold_in(key, first))
         s_apart, m_apart = apart.chunk(s_apart, first, stop)
         np.testing.assert_allclose(np.asarray(m_along["eval_returns"]), expected, rtol=1e-6, atol=1e-6)
