@@ -171,8 +171,8 @@ class Trainer:
         return learning.learn(self.parts, state)
 
     # -- compiled entry points ------------------------------------------------------------------
-    def _program(self, name: str, jitted, *args):
-        """Call `jitted`, compiled ahead of time once per argument signature (shapes, dtypes,
+    def _executable(self, name: str, jitted, *args):
+        """`jitted` compiled ahead of time for these arguments, once per signature (shapes, dtypes,
         placement); the compile time is counted in `compile_s`, the programs in `programs`."""
         leaves, treedef = jax.tree_util.tree_flatten(args)
         signature = (name, treedef, tuple((jnp.shape(x), jnp.result_type(x), getattr(x, "sharding", None))
@@ -181,7 +181,20 @@ class Trainer:
             t = time.perf_counter()
             self._compiled[signature] = jitted.lower(*args).compile()
             self.compile_s += time.perf_counter() - t
-        return self._compiled[signature](*args)
+        return self._compiled[signature]
+
+    def _program(self, name: str, jitted, *args):
+        """Call `jitted` on `args`, through `_executable`."""
+        return self._executable(name, jitted, *args)(*args)
+
+    def compile(self, state: TrainState) -> None:
+        """Compile, ahead of time, the programs the run's loop (`arc_jax.runs`) calls on `state`: the
+        chunk, and the evaluation where it runs apart; the calls then find them compiled. XLA compiles
+        outside Python's lock, so trainers compiling in threads overlap (`arc_jax.runs.train_groups`)."""
+        key = jax.random.PRNGKey(0)
+        self._executable("chunk", self._chunk_fn(), state, jnp.int32(0), jnp.int32(0), key)
+        if not self.evaluates_along:
+            self._executable("evaluate", self._evaluate_fn(), state, key)
 
     @property
     def programs(self) -> int:
@@ -209,10 +222,12 @@ class Trainer:
         self.trace_count += 1
         return run_chunk(self.parts, state, first, stop, eval_key)
 
+    def _chunk_fn(self):
+        return jax.jit(jax.vmap(self._chunk_one, in_axes=(0, None, None, None)), donate_argnums=0)
+
     def _run_chunk(self, state: TrainState, first: int, stop: int, eval_key: jax.Array | None):
         key = jax.random.PRNGKey(0) if eval_key is None else eval_key
-        fn = jax.jit(jax.vmap(self._chunk_one, in_axes=(0, None, None, None)), donate_argnums=0)
-        return self._program("chunk", fn, state, jnp.int32(first), jnp.int32(stop), key)
+        return self._program("chunk", self._chunk_fn(), state, jnp.int32(first), jnp.int32(stop), key)
 
     def chunk(self, state: TrainState, first: int, stop: int | None = None, eval_key: jax.Array | None = None):
         """Iterations first .. stop - 1 for every member (stop - first <= chunk_iterations; default a
@@ -252,5 +267,7 @@ class Trainer:
 
     def evaluate(self, state: TrainState, key: jax.Array) -> dict[str, np.ndarray]:
         """Deterministic policy, fresh episodes, true return. Returns returns [S, E] and traces [S, T, ...]."""
-        fn = jax.jit(jax.vmap(self._evaluate_one, in_axes=(0, None)))
-        return jax.device_get(self._program("evaluate", fn, state, key))
+        return jax.device_get(self._program("evaluate", self._evaluate_fn(), state, key))
+
+    def _evaluate_fn(self):
+        return jax.jit(jax.vmap(self._evaluate_one, in_axes=(0, None)))

@@ -23,7 +23,7 @@ import json
 import os
 import sys
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -492,10 +492,12 @@ class _Member:
         return tree if self.rows is None else jax.tree_util.tree_map(lambda x: x[self.rows], tree)
 
 
-def _loop(members: list[_Member], trainer, state):
+def _loop(members: list[_Member], trainer, state, started: float | None = None, deadline: float | None = None):
     """Chunks, evaluations, logs and checkpoints until the end of the schedule or the time budget,
     for every member of the group (one run: a group of one). Returns (state, iteration, the last
-    evaluation of every member or None).
+    evaluation of every member or None). started: the time the wall clocks count from (default now);
+    deadline: the time past which it stops at the next evaluation (default: `time_budget_s` after
+    `started`).
 
     Where the evaluation rides along (`Trainer.evaluates_along`), a chunk returns the evaluation of
     the state it started from: each point's record waits for the next chunk (`Progress.pending`, kept
@@ -509,7 +511,10 @@ def _loop(members: list[_Member], trainer, state):
     # The key depends on the iteration alone: a resumed run evaluates as an uninterrupted one.
     key_at = lambda it: jax.random.fold_in(eval_key, it)
     iteration, last_eval = members[0].progress.iteration, None
-    bar, t_start = _progress_bar(lead, [m.run.algo for m in members], trainer, iteration), time.time()
+    bar = _progress_bar(lead, [m.run.algo for m in members], trainer, iteration)
+    t_start = time.time() if started is None else started
+    if deadline is None and lead.time_budget_s is not None:
+        deadline = t_start + lead.time_budget_s
     for m in members:
         m.logger = _Logger(m.run)
     wall = lambda m: m.progress.wall_before + time.time() - t_start
@@ -525,7 +530,7 @@ def _loop(members: list[_Member], trainer, state):
             if not along:
                 last_eval = distributed.evaluate(trainer, state, key_at(iteration))
             # Stop at the first evaluation past the time budget; a later resume=true goes on.
-            out_of_time = lead.time_budget_s is not None and time.time() - t_start > lead.time_budget_s
+            out_of_time = deadline is not None and time.time() > deadline
             out_of_time = distributed.any_process(out_of_time)  # one decision for every process
             last = index == len(chunks) - 1 or out_of_time
             for m in members:
@@ -643,17 +648,73 @@ def train_group(group: list[RunSpec]) -> list[Finished]:
     in the reward transform) as one vmapped program over (algorithm x seed); each run keeps its own
     directory, checkpoints, metrics and results.json, with the numbers it would have alone (to float
     noise). A group of one is a plain run."""
-    import jax
-    import jax.numpy as jnp
+    return run_group(open_group(group))
 
-    from arc_jax import checkpoint, distributed
+
+def train_groups(groups: list[list[RunSpec]], on_group: Callable | None = None) -> list[list[Finished] | None]:
+    """Several groups (each as `train_group`) one after the other, in one process. Every group is
+    opened (its settings and directories checked, its state built) before any compiles; then all of
+    them compile at once, in threads (`Trainer.compile`), and train in turn. A run's wall clock counts
+    the compilation's (shared) wall clock and its own group's training.
+
+    A `time_budget_s` (the first run's) is the whole call's, from its start: a group stops at its first
+    evaluation past it, and a group not started by then is left (None in the list) for a later call
+    to resume. on_group(opened group, its Finished list, its seconds of training): after each group."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    t_call = time.time()
+    budget = groups[0][0].time_budget_s if groups else None
+    deadline = None if budget is None else t_call + budget
+    checked = [_check_group(g) for g in groups]  # every group's settings before any directory is written
+    opened = [open_group(g, built) for g, built in zip(groups, checked, strict=True)]
+    t = time.time()
+    with ThreadPoolExecutor(max_workers=max(len(opened), 1)) as pool:
+        list(pool.map(lambda g: g.trainer.compile(g.state), opened))
+    compile_wall, out = time.time() - t, []
+    for g in opened:
+        if deadline is not None and time.time() > deadline:
+            print(f"time budget of {budget:.0f} s reached: {'+'.join(r.algo for r in g.runs)} not started "
+                  f"(run the same command again to go on)", file=sys.stderr)
+            out.append(None)
+            continue
+        t = time.time()
+        out.append(run_group(g, started=t - compile_wall, deadline=deadline))
+        if on_group is not None:
+            on_group(g, out[-1], time.time() - t)
+    return out
+
+
+@dataclass
+class OpenGroup:
+    """A group's runs opened (`open_group`): the trainer, the stacked state and the members."""
+
+    runs: list[RunSpec]
+    built: list  # prepare()'s (spec, demos, trainer, info) per run
+    trainer: Any  # Trainer
+    members: list[_Member]
+    state: Any  # TrainState
+
+
+def _check_group(group: list[RunSpec]) -> list:
+    """prepare() of every run (RunError for impossible settings), and that they share a learner."""
     from arc_jax.algorithms import learner_groups
-    from arc_jax.loop import Trainer
-    from arc_jax.sharding import place_on_devices
 
     built = [prepare(run) for run in group]
     if learner_groups([run.config for run in group]) != [list(range(len(group)))]:
         raise RunError(f"{[run.algo for run in group]} do not share a learner: run them apart")
+    return built
+
+
+def open_group(group: list[RunSpec], built: list | None = None) -> OpenGroup:
+    """Check the group (unless `built`, `_check_group`'s, is given) and create (or reopen) its runs'
+    directories; the state stacked over members."""
+    import jax
+    import jax.numpy as jnp
+
+    from arc_jax.loop import Trainer
+    from arc_jax.sharding import place_on_devices
+
+    built = _check_group(group) if built is None else built
     if len(group) == 1:
         trainer, transforms = built[0][2], [None]
     else:
@@ -674,12 +735,20 @@ def train_group(group: list[RunSpec]) -> list[Finished]:
         raise RunError(f"the runs of this group stopped at different iterations {stops}: resume each with "
                        f"`python -m experiments.run run_dir=... resume=true`, then the group again")
     state = states[0] if len(states) == 1 else jax.tree_util.tree_map(lambda *xs: jnp.concatenate(xs), *states)
-    state = place_on_devices(state, group[0].devices)
-    state, iteration, last_eval = _loop(members, trainer, state)
+    return OpenGroup(list(group), built, trainer, members, place_on_devices(state, group[0].devices))
+
+
+def run_group(g: OpenGroup, started: float | None = None, deadline: float | None = None) -> list[Finished]:
+    """Train an opened group to the end of its schedule (or time budget) and write each run's
+    results.json. started, deadline: `_loop`'s."""
+    from arc_jax import checkpoint, distributed
+
+    state, iteration, last_eval = _loop(g.members, g.trainer, g.state, started, deadline)
+    g.state = None  # donated to the first chunk
     out = []
-    for m, (spec, demos, _, info) in zip(members, built, strict=True):
+    for m, (spec, demos, _, info) in zip(g.members, g.built, strict=True):
         evaluation = m.take(last_eval)
-        results = summarise(m.run, trainer, info, m.progress.history, evaluation, iteration)
+        results = summarise(m.run, g.trainer, info, m.progress.history, evaluation, iteration)
         if distributed.is_writer():
             checkpoint.write_json_atomic(os.path.join(m.run.run_dir, RESULTS_FILE), results)
         out.append(Finished(results=results, history=m.progress.history, last_eval=evaluation, info=info,

@@ -11,7 +11,8 @@
 #   learner   benchmarks/learner.py: us per critic step, gail and arc_gail, 1 and 5 seeds, the critic
 #             and loop unroll variants (and the earlier tree's, from .base/, when present)
 #   e2e       hopper arc_gail, 1M env steps, 5 seeds, through the CLI (results.json, metrics.jsonl)
-#   table     benchmarks/table.py: hopper's seven algorithms x 5 seeds at the env file's 1M (BC: its 300 steps), pairs vmapped
+#   table     benchmarks/table.py: hopper's seven algorithms x 5 seeds at the env file's 1M (BC: its 300 steps), pairs
+#             vmapped, every group compiled at once; the run folders (no checkpoints) in table_runs/
 #   walker    walker2d arc_gail, 5M env steps, 5 seeds, through the CLI
 #   physics   benchmarks/physics.py speed only (acting, zero actions), the four tasks, 128 and 1024 envs
 #   throughput peers seeds envs   the earlier throughput, peers and scaling benchmarks
@@ -64,7 +65,10 @@ stage learner 40 python3 benchmarks/learner.py --env hopper --algos arc_gail --s
 stage e2e 200 python3 -m experiments.run env=hopper algo=arc_gail seeds=5 total_steps=1000000 run_dir=runs/gpu/e2e \
   progress=false tensorboard=false time_budget_s=$(( BUDGET - ($(date +%s) - START) - 30 ))
 for f in results.json metrics.jsonl; do cp runs/gpu/e2e/$f "$R/e2e_$f" 2>/dev/null; done
-stage table 480 python3 benchmarks/table.py --env hopper --seeds 5 --out "$R/table_hopper_gpu.json"
+stage table 480 python3 benchmarks/table.py --env hopper --seeds 5 --out "$R/table_hopper_gpu.json" --runs runs/gpu/table
+for d in runs/gpu/table/*/; do  # each algorithm's run folder, without its checkpoints
+  mkdir -p "$R/table_runs/$(basename "$d")" && cp "$d"/*.json "$d"/*.jsonl "$R/table_runs/$(basename "$d")/" 2>/dev/null
+done
 stage walker 500 python3 -m experiments.run env=walker2d algo=arc_gail seeds=5 total_steps=5000000 \
   run_dir=runs/gpu/walker progress=false tensorboard=false time_budget_s=$(( BUDGET - ($(date +%s) - START) - 30 ))
 for f in results.json metrics.jsonl; do cp runs/gpu/walker/$f "$R/walker_$f" 2>/dev/null; done

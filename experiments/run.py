@@ -36,7 +36,7 @@ from experiments.args import UsageError, coerce, parse_value
 from experiments.report import plot_run, results_table
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_NOT_FINITE", "NotFiniteError", "RunSpec", "UsageError", "compose", "main", "train",
-           "train_group"]
+           "train_group", "write_figures"]
 
 CONF_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "conf")
 HYDRA_KEYS = (
@@ -208,16 +208,20 @@ def train(run: RunSpec) -> dict:
 def train_group(group: list[RunSpec]) -> list[dict]:
     """Runs that share a learner as one vmapped program (arc_jax.runs.train_group), then each run's
     figures and table.md; returns each run's results."""
-    out = []
-    for run, finished in zip(group, runs.train_group(group), strict=True):
-        out.append(finished.results)
-        if not distributed.is_writer():  # several processes: process 0 writes
-            continue
-        plot_run(run.run_dir, run.env, run.algo, finished.spec.family, finished.history, finished.last_eval,
-                 finished.info["expert_return_mean"], finished.demos)
-        with open(os.path.join(run.run_dir, "table.md"), "w") as f:
-            f.write(results_table([finished.results]) + "\n")
-    return out
+    finished = runs.train_group(group)
+    for run, f in zip(group, finished, strict=True):
+        write_figures(run, f)
+    return [f.results for f in finished]
+
+
+def write_figures(run: RunSpec, finished: runs.Finished) -> None:
+    """A finished run's figures and table.md in its directory (several processes: process 0's)."""
+    if not distributed.is_writer():
+        return
+    plot_run(run.run_dir, run.env, run.algo, finished.spec.family, finished.history, finished.last_eval,
+             finished.info["expert_return_mean"], finished.demos)
+    with open(os.path.join(run.run_dir, "table.md"), "w") as f:
+        f.write(results_table([finished.results]) + "\n")
 
 
 def main(argv: list[str] | None = None) -> int:

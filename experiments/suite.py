@@ -10,7 +10,11 @@ finished algorithm (results.json present) is not run again.
 Algorithms that share a learner (`arc_jax.algorithms.learner_groups`: gail with f_max_rkl,
 arc_gail with arc_f_max_rkl, the Naive-Diff pair, when every other setting agrees) run as one
 program vmapped over (algorithm x seed), the reward transform data per member; each keeps its own
-run folder and results.json. `together=false` runs every algorithm apart.
+run folder and results.json. `together=false` runs every algorithm apart. Every group is checked and
+opened before the first trains; then all of them compile at once, in threads, and train in turn
+(`arc_jax.runs.train_groups`). `time_budget_s=` is the whole suite's: the group training then stops at
+its first evaluation past it, later groups are not started, and the same command again resumes what
+is unfinished, so one table can span several calls.
 """
 
 from __future__ import annotations
@@ -21,10 +25,10 @@ import sys
 import time
 
 from arc_jax.algorithms import learner_groups
-from arc_jax.runs import RESULTS_FILE, RUN_FILE, RunError
+from arc_jax.runs import RESULTS_FILE, RUN_FILE, RunError, train_groups
 from experiments.args import parse_value
 from experiments.report import learning_curves, load_results, paper_rank, plot_curves, results_table
-from experiments.run import EXIT_BAD_INPUT, UsageError, compose, train_group
+from experiments.run import EXIT_BAD_INPUT, UsageError, compose, write_figures
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -55,22 +59,29 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     results, timing, pending = [], {}, []
     for run in runs:
-        if os.path.exists(os.path.join(run.run_dir, RESULTS_FILE)):
-            results.append(load_results(run.run_dir))
+        finished = load_results(run.run_dir) if os.path.exists(os.path.join(run.run_dir, RESULTS_FILE)) else None
+        if finished is not None and finished.get("completed", True):
+            results.append(finished)
             continue
         if os.path.exists(os.path.join(run.run_dir, RUN_FILE)):
             run.resume = True  # a suite killed mid-run continues that run
         pending.append(run)
-    groups = learner_groups([r.config for r in pending]) if together else [[i] for i in range(len(pending))]
-    for members in groups:
-        group = [pending[i] for i in members]
-        t = time.time()
-        try:
-            results += [{**r, "run_dir": run.run_dir} for run, r in zip(group, train_group(group), strict=True)]
-        except (UsageError, RunError) as e:
-            print(f"error: {e}", file=sys.stderr)
-            return EXIT_BAD_INPUT
-        timing["+".join(run.algo for run in group)] = time.time() - t
+
+    def done(group, finished, seconds):
+        for run, f in zip(group.runs, finished, strict=True):
+            write_figures(run, f)
+            results.append({**f.results, "run_dir": run.run_dir})
+        timing["+".join(run.algo for run in group.runs)] = seconds
+
+    try:
+        train_groups(groups_of(pending, together), done)
+    except (UsageError, RunError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    done_algos = {r["algo"] for r in results if r.get("completed", True)}
+    unfinished = [run.algo for run in runs if run.algo not in done_algos]
+    if unfinished:
+        print(f"unfinished (time budget): {', '.join(unfinished)}; the same command again goes on", file=sys.stderr)
     table = results_table(sorted(results, key=paper_rank))
     os.makedirs(out, exist_ok=True)
     with open(os.path.join(out, "table.md"), "w") as f:
@@ -79,6 +90,12 @@ def main(argv: list[str] | None = None) -> int:
     print(table)
     print(f"\nwall clock per algorithm (s): {json.dumps({k: round(v, 1) for k, v in timing.items()})}; table in {out}")
     return 0
+
+
+def groups_of(runs: list, together: bool = True) -> list[list]:
+    """The runs in the groups they train in: those sharing a learner together (or each apart)."""
+    members = learner_groups([r.config for r in runs]) if together else [[i] for i in range(len(runs))]
+    return [[runs[i] for i in group] for group in members]
 
 
 if __name__ == "__main__":

@@ -83,3 +83,26 @@ def test_peers_skips_rejax_in_one_line_when_it_is_missing(tmp_path, capsys, monk
         "rejax: not installed (pip install rejax==0.1.3 gymnax==0.0.9); skipping that peer"]
     assert result["results"] == [] and "rejax" in result["skipped"]
     assert json.loads((tmp_path / "peers.json").read_text())["skipped"] == result["skipped"]
+
+
+def test_table_benchmark_writes_its_runs_and_timings(tmp_path, capsys):
+    """benchmarks/table.py: the suite's runs into its run folders (which experiments.table reads), and
+    per group its timings, per algorithm its evaluations."""
+    from benchmarks import table
+    from experiments import table as table_cli
+
+    tiny = ["num_envs=5", "train_every=50", "loops=2", "min_steps=100", "replay_size=2000", "hidden=[16,16]",
+            "disc_hidden=[16,16]", "eval_episodes=2", "total_steps=200", "eval_every=100"]
+    out = table.main(["--env", "driving1d", "--algos", "gail", "f_max_rkl", "--seeds", "1",
+                      "--out", str(tmp_path / "t.json"), "--set", *tiny])
+    assert json.loads((tmp_path / "t.json").read_text()) == json.loads(json.dumps(out))
+    (group,) = out["groups"]
+    assert group["algos"] == ["gail", "f_max_rkl"] and group["members"] == 2 and group["programs"] == 3
+    for algo in ("gail", "f_max_rkl"):
+        points = out["algos"][algo]["evaluations"]
+        assert [p["env_steps"] for p in points] == [100, 200] and len(points[-1]["returns_per_seed"]) == 1
+        results = json.loads((tmp_path / "t_runs" / algo / "results.json").read_text())
+        assert results["eval_returns_per_seed"] == points[-1]["returns_per_seed"]
+    capsys.readouterr()
+    assert table_cli.main([str(tmp_path / "t_runs" / "gail"), str(tmp_path / "t_runs" / "f_max_rkl")]) == 0
+    assert "| gail |" in capsys.readouterr().out

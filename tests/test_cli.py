@@ -243,12 +243,25 @@ def test_nan_stops_the_run_naming_seed_and_step_and_keeps_the_checkpoint(tmp_pat
     assert not (run_dir / "results.json").exists()
 
 
-def test_suite_and_table(tmp_path, capsys):
+def test_suite_and_table(tmp_path, capsys, monkeypatch):
+    from arc_jax.loop import Trainer
+
+    events = []  # every group's programs are compiled (at once) before the first chunk trains
+
+    def logged(name):
+        method = getattr(Trainer, name)
+        return lambda self, *a, **k: (events.append(name), method(self, *a, **k))[1]
+
+    for name in ("compile", "_run_chunk"):
+        monkeypatch.setattr(Trainer, name, logged(name))
     out = tmp_path / "suite"
     args = ["env=driving1d", "algos=[bc,gail,f_max_rkl]", "seeds=2", f"out={out}", "total_steps=200",
             "eval_every=100", *TOY[1:]]
     assert suite_cli.main(args) == 0
     assert '"gail+f_max_rkl"' in capsys.readouterr().out  # the pair ran as one program
+    assert events[:2] == ["compile", "compile"] and events.count("compile") == 2
+    for algo in ("bc", "gail", "f_max_rkl"):  # what was compiled ahead is what ran: nothing compiled again
+        assert json.loads((out / algo / "results.json").read_text())["compiled_programs"] == 3, algo
     # ... with the numbers of f_max_rkl run alone (two training iterations: round-off stays small)
     alone = tmp_path / "alone"
     assert run_cli.main([*TOY, "algo=f_max_rkl", "seeds=2", "total_steps=200", "eval_every=100",
@@ -412,3 +425,36 @@ def test_default_configs_are_the_specs_settings(env):
     expected = ("reference", False, 300, 1, 256, 1e-3) if mujoco else ("mean", False, 10_000, 64, 256, 1e-3)
     assert (bc.bc_style, bc.normalise_obs, bc.total_steps, bc.expert_episodes, bc.bc_batch_size, bc.actor_lr) == (
         expected), env
+
+
+def test_suite_time_budget_spans_calls(tmp_path, capsys, monkeypatch):
+    """time_budget_s= is the whole suite's: the group training stops at its first evaluation past it,
+    the next group is not started, and the same command again finishes both without redoing any."""
+    import types
+
+    from arc_jax import runs
+    from arc_jax.loop import Trainer
+
+    now = [0.0]  # runs.py's clock: each chunk takes 100 s, nothing else takes any time
+    monkeypatch.setattr(runs, "time", types.SimpleNamespace(time=lambda: now[0]))
+    chunk = Trainer._run_chunk
+
+    def timed_chunk(self, *a, **k):
+        now[0] += 100.0
+        return chunk(self, *a, **k)
+
+    monkeypatch.setattr(Trainer, "_run_chunk", timed_chunk)
+    out = tmp_path / "suite"
+    args = ["env=driving1d", "algos=[gail,bc]", "seeds=1", f"out={out}", "total_steps=300", "eval_every=100",
+            *TOY[1:]]
+    assert suite_cli.main([*args, "time_budget_s=150"]) == 0
+    err = capsys.readouterr().err
+    assert "bc not started" in err and "unfinished (time budget): gail, bc" in err
+    first = json.loads((out / "gail" / "results.json").read_text())
+    assert not first["completed"] and first["total_env_steps"] == 200  # stopped at the evaluation past 150 s
+    assert not (out / "bc" / "results.json").exists()
+    assert suite_cli.main(args) == 0
+    assert "unfinished" not in capsys.readouterr().err
+    for algo, x in (("gail", "env_steps"), ("bc", "iteration")):  # BC's points are gradient steps
+        assert json.loads((out / algo / "results.json").read_text())["completed"], algo
+        assert [r[x] for r in read_metrics(str(out / algo))] == [100, 200, 300], algo
