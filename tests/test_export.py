@@ -8,14 +8,12 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
-import textwrap
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from nojax import TRAINING_STACK, run_without
 
 from arc_jax import checkpoint
 from arc_jax.bridge import JACO, PolicyFileError, Sim2RealConfig, Sim2RealPolicy, load_policy
@@ -115,16 +113,7 @@ def test_bridge_runs_where_jax_cannot_be_imported(tmp_path) -> None:
     write_random_policy(path, "elu")
     obs = np.random.default_rng(3).normal(size=(4, OBS)).astype(np.float32)
     np.save(tmp_path / "obs.npy", obs)
-    script = textwrap.dedent(
-        f"""
-        import sys
-        for name in ("jax", "jaxlib", "flax", "optax", "orbax", "brax", "mujoco"):
-            sys.modules[name] = None  # any `import name` now raises ImportError
-        try:
-            import jax
-            raise SystemExit("jax was importable")
-        except ImportError:
-            pass
+    done = run_without(TRAINING_STACK + ("mujoco",), f"""
         import numpy as np
         from arc_jax.bridge import load_policy
         policy = load_policy({path!r})
@@ -132,10 +121,7 @@ def test_bridge_runs_where_jax_cannot_be_imported(tmp_path) -> None:
         leaked = sorted(m for m in sys.modules if m.split(".")[0] in ("envs", "experiments")
                         or (m.startswith("arc_jax.") and not m.startswith("arc_jax.bridge")))
         assert not leaked, leaked
-        """
-    )
-    env = {**os.environ, "PYTHONPATH": ROOT}
-    done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=60)
+        """, timeout=60)
     assert done.returncode == 0, done.stderr
     np.testing.assert_array_equal(np.load(tmp_path / "out.npy"), load_policy(path)(obs))
 

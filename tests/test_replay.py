@@ -5,13 +5,11 @@ from __future__ import annotations
 
 import os
 import re
-import subprocess
-import sys
-import textwrap
 
 import numpy as np
 import pytest
 import yaml
+from nojax import TRAINING_STACK, run_without
 
 from arc_jax.bridge.mujoco_sim import ASSETS, TASKS, MujocoTask
 from experiments import replay_mujoco
@@ -28,16 +26,8 @@ def env_physics(name: str) -> dict:
 def test_replay_runs_where_jax_cannot_be_imported() -> None:
     """The shipped hopper expert, 3 episodes of at most 200 steps, through `python -m` semantics
     (runpy), in a process where jax, flax, brax and the rest of arc_jax cannot be imported."""
-    script = textwrap.dedent(
-        f"""
-        import runpy, sys
-        for name in ("jax", "jaxlib", "flax", "optax", "orbax", "brax", "mujoco.mjx"):
-            sys.modules[name] = None  # any `import name` now raises ImportError
-        try:
-            import jax
-            raise SystemExit("jax was importable")
-        except ImportError:
-            pass
+    done = run_without(TRAINING_STACK + ("mujoco.mjx",), f"""
+        import runpy
         sys.argv = ["replay_mujoco", "policy={HOPPER}", "env=hopper", "episodes=3", "max_steps=200", "seed=1"]
         try:
             runpy.run_module("experiments.replay_mujoco", run_name="__main__")
@@ -47,10 +37,7 @@ def test_replay_runs_where_jax_cannot_be_imported() -> None:
                         and (m.split(".")[0] in ("envs", "jax", "brax")
                              or (m.startswith("arc_jax.") and not m.startswith("arc_jax.bridge"))))
         assert not leaked, leaked
-        """
-    )
-    env = {**os.environ, "PYTHONPATH": ROOT}
-    done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=120)
+        """, timeout=120)
     assert done.returncode == 0, done.stderr
     episodes = re.findall(r"episode \d: return (\S+), length (\d+)", done.stdout)
     assert len(episodes) == 3, done.stdout
