@@ -14,8 +14,13 @@
 #   table     benchmarks/table.py: hopper's seven algorithms x 5 seeds at the env file's 1M (BC: its 300 steps), pairs
 #             vmapped, every group compiled at once; the run folders (no checkpoints) in table_runs/
 #   walker    walker2d arc_gail, 5M env steps, 5 seeds, through the CLI
+#   suite     experiments.suite env=$SUITE_ENV (default walker2d): the seven algorithms x 5 seeds at the env
+#             file's budget, with time_budget_s what the budget leaves; the same command again on the warm
+#             machine resumes it (a table spanning calls; with JAX_COMPILATION_CACHE_DIR the programs too).
+#             The run folders (no checkpoints) in suite_<env>/
 #   physics   benchmarks/physics.py speed only (acting, zero actions), the four tasks, 128 and 1024 envs
-#   throughput peers seeds envs   the earlier throughput, peers and scaling benchmarks
+#   throughput peers seeds envs   the earlier throughput, peers and scaling benchmarks (peers at both physics
+#             settings: about 570 s, Brax's trainer about 215 s each with its evaluations; a call of its own)
 set -u
 START=$(date +%s)
 BUDGET=${BUDGET_S:-540}
@@ -72,11 +77,19 @@ done
 stage walker 500 python3 -m experiments.run env=walker2d algo=arc_gail seeds=5 total_steps=5000000 \
   run_dir=runs/gpu/walker progress=false tensorboard=false time_budget_s=$(( BUDGET - ($(date +%s) - START) - 30 ))
 for f in results.json metrics.jsonl; do cp runs/gpu/walker/$f "$R/walker_$f" 2>/dev/null; done
+SUITE_ENV=${SUITE_ENV:-walker2d}
+stage suite 150 python3 -m experiments.suite env="$SUITE_ENV" seeds=5 out="runs/gpu/suite_$SUITE_ENV" progress=false \
+  tensorboard=false time_budget_s=$(( BUDGET - ($(date +%s) - START) - 60 ))
+for d in runs/gpu/suite_"$SUITE_ENV"/*/; do
+  [ -d "$d" ] && mkdir -p "$R/suite_$SUITE_ENV/$(basename "$d")" && cp "$d"/*.json "$d"/*.jsonl "$d"/*.md \
+    "$R/suite_$SUITE_ENV/$(basename "$d")/" 2>/dev/null
+done
+cp runs/gpu/suite_"$SUITE_ENV"/table.md "$R/suite_$SUITE_ENV/" 2>/dev/null
 stage physics 240 python3 -m benchmarks.physics --skip-fidelity --settings brax env --num-envs 128 1024 \
   --out "$R/physics_gpu.json"
 stage throughput 240 python3 -m benchmarks.throughput --env hopper --num-envs 128 --iterations 2 --repeats 3 \
   --act-for sac sarc --out "$R/throughput_gpu.json"
-stage peers 300 python3 -m benchmarks.peers --env hopper --num-envs 128 --updates 8 --steps 40960 --repeats 3 \
+stage peers 560 python3 -m benchmarks.peers --env hopper --num-envs 128 --updates 8 --steps 40960 --repeats 3 \
   --physics brax env --out "$R/peers_gpu.json"
 stage seeds 150 python3 -m benchmarks.scaling --sweep seeds --num-envs 128 --seeds 1 8 32 \
   --out "$R/scaling_seeds_gpu.json"
