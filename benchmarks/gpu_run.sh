@@ -13,6 +13,7 @@
 #   e2e       hopper arc_gail, 1M env steps, 5 seeds, through the CLI (results.json, metrics.jsonl)
 #   table     benchmarks/table.py: hopper's seven algorithms x 5 seeds at the env file's 1M (BC: its 300 steps), pairs
 #             vmapped, every group compiled at once; the run folders (no checkpoints) in table_runs/
+#   compile   benchmarks/compile_groups.py: hopper's three pairs (5 seeds) compiled back to back, then in threads
 #   walker    walker2d arc_gail, 5M env steps, 5 seeds, through the CLI
 #   suite     experiments.suite env=$SUITE_ENV (default walker2d): the seven algorithms x 5 seeds at the env
 #             file's budget, with time_budget_s what the budget leaves; the same command again on the warm
@@ -70,6 +71,7 @@ stage learner 40 python3 benchmarks/learner.py --env hopper --algos arc_gail --s
 stage e2e 200 python3 -m experiments.run env=hopper algo=arc_gail seeds=5 total_steps=1000000 run_dir=runs/gpu/e2e \
   progress=false tensorboard=false time_budget_s=$(( BUDGET - ($(date +%s) - START) - 30 ))
 for f in results.json metrics.jsonl; do cp runs/gpu/e2e/$f "$R/e2e_$f" 2>/dev/null; done
+stage compile 300 python3 -m benchmarks.compile_groups --env hopper --seeds 5 --out "$R/compile_groups_gpu.json"
 stage table 480 python3 benchmarks/table.py --env hopper --seeds 5 --out "$R/table_hopper_gpu.json" --runs runs/gpu/table
 for d in runs/gpu/table/*/; do  # each algorithm's run folder, without its checkpoints
   mkdir -p "$R/table_runs/$(basename "$d")" && cp "$d"/*.json "$d"/*.jsonl "$R/table_runs/$(basename "$d")/" 2>/dev/null

@@ -106,3 +106,15 @@ def test_table_benchmark_writes_its_runs_and_timings(tmp_path, capsys):
     capsys.readouterr()
     assert table_cli.main([str(tmp_path / "t_runs" / "gail"), str(tmp_path / "t_runs" / "f_max_rkl")]) == 0
     assert "| gail |" in capsys.readouterr().out
+
+
+def test_compile_groups_compiles_every_group_of_the_suite():
+    """benchmarks.compile_groups: the suite's groups, each trainer's programs compiled (in threads)."""
+    from benchmarks.compile_groups import measure
+
+    tiny = ["num_envs=5", "train_every=50", "loops=2", "min_steps=100", "replay_size=2000", "hidden=[16,16]",
+            "disc_hidden=[16,16]", "eval_episodes=2", "total_steps=200", "eval_every=100"]
+    result = measure("driving1d", ["gail", "bc", "f_max_rkl"], 1, tiny, "threads")
+    assert [g["algos"] for g in result["groups"]] == [["gail", "f_max_rkl"], ["bc"]]
+    # initialisation, then the chunk and the evaluation (apart here) of each, compiled ahead
+    assert all(g["programs"] == 3 for g in result["groups"]) and result["wall_s"] > 0
