@@ -191,10 +191,9 @@ class Trainer:
         """Compile, ahead of time, the programs the run's loop (`arc_jax.runs`) calls on `state`: the
         chunk, and the evaluation where it runs apart; the calls then find them compiled. XLA compiles
         outside Python's lock, so trainers compiling in threads overlap (`arc_jax.runs.train_groups`)."""
-        key = jax.random.PRNGKey(0)
-        self._executable("chunk", self._chunk_fn(), state, jnp.int32(0), jnp.int32(0), key)
+        self._executable("chunk", self._chunk_fn(), *self._chunk_args(state, 0, 0, None))
         if not self.evaluates_along:
-            self._executable("evaluate", self._evaluate_fn(), state, key)
+            self._executable("evaluate", self._evaluate_fn(), state, jax.random.PRNGKey(0))
 
     @property
     def programs(self) -> int:
@@ -225,9 +224,14 @@ class Trainer:
     def _chunk_fn(self):
         return jax.jit(jax.vmap(self._chunk_one, in_axes=(0, None, None, None)), donate_argnums=0)
 
-    def _run_chunk(self, state: TrainState, first: int, stop: int, eval_key: jax.Array | None):
+    @staticmethod
+    def _chunk_args(state: TrainState, first: int, stop: int, eval_key: jax.Array | None) -> tuple:
+        """The chunk program's arguments (one signature for the call and for `compile`)."""
         key = jax.random.PRNGKey(0) if eval_key is None else eval_key
-        return self._program("chunk", self._chunk_fn(), state, jnp.int32(first), jnp.int32(stop), key)
+        return state, jnp.int32(first), jnp.int32(stop), key
+
+    def _run_chunk(self, state: TrainState, first: int, stop: int, eval_key: jax.Array | None):
+        return self._program("chunk", self._chunk_fn(), *self._chunk_args(state, first, stop, eval_key))
 
     def chunk(self, state: TrainState, first: int, stop: int | None = None, eval_key: jax.Array | None = None):
         """Iterations first .. stop - 1 for every member (stop - first <= chunk_iterations; default a

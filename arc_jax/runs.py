@@ -660,16 +660,13 @@ def train_groups(groups: list[list[RunSpec]], on_group: Callable | None = None) 
     A `time_budget_s` (the first run's) is the whole call's, from its start: a group stops at its first
     evaluation past it, and a group not started by then is left (None in the list) for a later call
     to resume. on_group(opened group, its Finished list, its seconds of training): after each group."""
-    from concurrent.futures import ThreadPoolExecutor
-
     t_call = time.time()
     budget = groups[0][0].time_budget_s if groups else None
     deadline = None if budget is None else t_call + budget
-    checked = [_check_group(g) for g in groups]  # every group's settings before any directory is written
+    checked = [check_group(g) for g in groups]  # every group's settings before any directory is written
     opened = [open_group(g, built) for g, built in zip(groups, checked, strict=True)]
     t = time.time()
-    with ThreadPoolExecutor(max_workers=max(len(opened), 1)) as pool:
-        list(pool.map(lambda g: g.trainer.compile(g.state), opened))
+    compile_together([(g.trainer, g.state) for g in opened])
     compile_wall, out = time.time() - t, []
     for g in opened:
         if deadline is not None and time.time() > deadline:
@@ -684,6 +681,14 @@ def train_groups(groups: list[list[RunSpec]], on_group: Callable | None = None) 
     return out
 
 
+def compile_together(trainers: list[tuple[Any, Any]]) -> None:
+    """`Trainer.compile(state)` of every (trainer, state) at once, one thread each."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=max(len(trainers), 1)) as pool:
+        list(pool.map(lambda ts: ts[0].compile(ts[1]), trainers))
+
+
 @dataclass
 class OpenGroup:
     """A group's runs opened (`open_group`): the trainer, the stacked state and the members."""
@@ -695,7 +700,7 @@ class OpenGroup:
     state: Any  # TrainState
 
 
-def _check_group(group: list[RunSpec]) -> list:
+def check_group(group: list[RunSpec]) -> list:
     """prepare() of every run (RunError for impossible settings), and that they share a learner."""
     from arc_jax.algorithms import learner_groups
 
@@ -705,22 +710,27 @@ def _check_group(group: list[RunSpec]) -> list:
     return built
 
 
+def group_trainer(group: list[RunSpec], built: list) -> tuple[Any, list[str | None]]:
+    """The group's trainer (a run's own, alone) and each run's reward transform (None alone)."""
+    from arc_jax.loop import Trainer
+
+    if len(group) == 1:
+        return built[0][2], [None]
+    spec, demos, _, _ = built[0]
+    transforms = [t.transform for _, _, t, _ in built]
+    return Trainer(spec, group[0].config, demos, transforms=transforms), transforms
+
+
 def open_group(group: list[RunSpec], built: list | None = None) -> OpenGroup:
-    """Check the group (unless `built`, `_check_group`'s, is given) and create (or reopen) its runs'
+    """Check the group (unless `built`, `check_group`'s, is given) and create (or reopen) its runs'
     directories; the state stacked over members."""
     import jax
     import jax.numpy as jnp
 
-    from arc_jax.loop import Trainer
     from arc_jax.sharding import place_on_devices
 
-    built = _check_group(group) if built is None else built
-    if len(group) == 1:
-        trainer, transforms = built[0][2], [None]
-    else:
-        spec, demos, _, _ = built[0]
-        transforms = [t.transform for _, _, t, _ in built]
-        trainer = Trainer(spec, group[0].config, demos, transforms=transforms)
+    built = check_group(group) if built is None else built
+    trainer, transforms = group_trainer(group, built)
     members, states, row = [], [], 0
     for run, (_, _, _, info), transform in zip(group, built, transforms, strict=True):
         state, progress = open_run(run, info, trainer, transform)

@@ -24,10 +24,7 @@ DEFAULT_ALGOS = ("arc_gail", "arc_f_max_rkl", "gail", "f_max_rkl", "naive_diff_g
 def measure(env: str, algos: list[str], seeds: int, settings: list[str], mode: str) -> dict:
     """One mode in this process: {"mode", "wall_s", "groups": [{"algos", "compile_s", "programs"}]}; a
     group's compile_s includes its initialisation's, compiled before the phase."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    from arc_jax.loop import Trainer
-    from arc_jax.runs import prepare
+    from arc_jax.runs import check_group, compile_together, group_trainer
     from experiments.run import compose
     from experiments.suite import groups_of
 
@@ -35,20 +32,15 @@ def measure(env: str, algos: list[str], seeds: int, settings: list[str], mode: s
             for a in algos]
     opened = []
     for group in groups_of(runs):
-        built = [prepare(r) for r in group]
-        transforms = [t.transform for _, _, t, _ in built]
-        spec, demos, trainer, _ = built[0]
-        if len(group) > 1:
-            trainer = Trainer(spec, group[0].config, demos, transforms=transforms)
-        members = [t for t in transforms for _ in range(seeds)] if len(group) > 1 else None
+        trainer, transforms = group_trainer(group, check_group(group))
+        members = None if transforms[0] is None else [t for t in transforms for _ in range(seeds)]
         opened.append((group, trainer, trainer.init(list(range(seeds)) * len(group), members)))
     start = time.perf_counter()
     if mode == "serial":
         for _, trainer, state in opened:
             trainer.compile(state)
     else:
-        with ThreadPoolExecutor(len(opened)) as pool:
-            list(pool.map(lambda o: o[1].compile(o[2]), opened))
+        compile_together([(trainer, state) for _, trainer, state in opened])
     wall = time.perf_counter() - start
     return {"mode": mode, "wall_s": wall,
             "groups": [{"algos": [r.algo for r in g], "compile_s": t.compile_s, "programs": t.programs}

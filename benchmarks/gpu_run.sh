@@ -59,6 +59,15 @@ stage() {
 }
 
 R="$OUT"
+# copy_runs SRC DST: the run folders under SRC (their json, jsonl and md files, no checkpoints) into DST.
+copy_runs() {
+  local d
+  for d in "$1"/*/; do
+    [ -d "$d" ] && mkdir -p "$2/$(basename "$d")" && cp "$d"/*.json "$d"/*.jsonl "$d"/*.md "$2/$(basename "$d")/" 2>/dev/null
+  done
+  cp "$1"/*.md "$2/" 2>/dev/null
+  return 0
+}
 if [ -d .base ]; then
   stage learner 120 env PYTHONPATH="/tmp/site:$PWD/.base" python3 benchmarks/learner.py --label before --env hopper \
     --algos gail arc_gail --seeds 1 5 --out "$R/learner_before_gpu.json"
@@ -73,20 +82,14 @@ stage e2e 200 python3 -m experiments.run env=hopper algo=arc_gail seeds=5 total_
 for f in results.json metrics.jsonl; do cp runs/gpu/e2e/$f "$R/e2e_$f" 2>/dev/null; done
 stage compile 300 python3 -m benchmarks.compile_groups --env hopper --seeds 5 --out "$R/compile_groups_gpu.json"
 stage table 480 python3 benchmarks/table.py --env hopper --seeds 5 --out "$R/table_hopper_gpu.json" --runs runs/gpu/table
-for d in runs/gpu/table/*/; do  # each algorithm's run folder, without its checkpoints
-  mkdir -p "$R/table_runs/$(basename "$d")" && cp "$d"/*.json "$d"/*.jsonl "$R/table_runs/$(basename "$d")/" 2>/dev/null
-done
+copy_runs runs/gpu/table "$R/table_runs"
 stage walker 500 python3 -m experiments.run env=walker2d algo=arc_gail seeds=5 total_steps=5000000 \
   run_dir=runs/gpu/walker progress=false tensorboard=false time_budget_s=$(( BUDGET - ($(date +%s) - START) - 30 ))
 for f in results.json metrics.jsonl; do cp runs/gpu/walker/$f "$R/walker_$f" 2>/dev/null; done
 SUITE_ENV=${SUITE_ENV:-walker2d}
 stage suite 150 python3 -m experiments.suite env="$SUITE_ENV" seeds=5 out="runs/gpu/suite_$SUITE_ENV" progress=false \
   tensorboard=false time_budget_s=$(( BUDGET - ($(date +%s) - START) - 60 ))
-for d in runs/gpu/suite_"$SUITE_ENV"/*/; do
-  [ -d "$d" ] && mkdir -p "$R/suite_$SUITE_ENV/$(basename "$d")" && cp "$d"/*.json "$d"/*.jsonl "$d"/*.md \
-    "$R/suite_$SUITE_ENV/$(basename "$d")/" 2>/dev/null
-done
-cp runs/gpu/suite_"$SUITE_ENV"/table.md "$R/suite_$SUITE_ENV/" 2>/dev/null
+copy_runs "runs/gpu/suite_$SUITE_ENV" "$R/suite_$SUITE_ENV"
 stage physics 240 python3 -m benchmarks.physics --skip-fidelity --settings brax env --num-envs 128 1024 \
   --out "$R/physics_gpu.json"
 stage throughput 240 python3 -m benchmarks.throughput --env hopper --num-envs 128 --iterations 2 --repeats 3 \
