@@ -10,6 +10,8 @@
 # compiled programs for a later call on the same machine (a resumed run; its compile_s then drops).
 #   learner   benchmarks/learner.py: us per critic step, gail and arc_gail, 1 and 5 seeds, the critic
 #             and loop unroll variants (and the earlier tree's, from .base/, when present)
+#   profile   benchmarks/learner.py --trace: one profiled learner call per row (arc_gail and gail, 1 and 5
+#             seeds), each device's kernels, busy time against span and longest kernels
 #   e2e       hopper arc_gail, 1M env steps, 5 seeds, through the CLI (results.json, metrics.jsonl)
 #   table     benchmarks/table.py: hopper's seven algorithms x 5 seeds at the env file's 1M (BC: its 300 steps), pairs
 #             vmapped, every group compiled at once; the run folders (no checkpoints) in table_runs/
@@ -77,6 +79,8 @@ stage learner 90 python3 benchmarks/learner.py --env hopper --algos arc_gail --s
   --out "$R/learner_gpu.json"
 stage learner 40 python3 benchmarks/learner.py --env hopper --algos arc_gail --seeds 5 --critic-unroll 10 \
   --loop-unroll 4 --out "$R/learner_loop_gpu.json"
+stage profile 150 python3 benchmarks/learner.py --env hopper --algos arc_gail gail --seeds 1 5 --repeats 3 \
+  --trace /tmp/learner_trace --out "$R/learner_trace_gpu.json"
 stage e2e 200 python3 -m experiments.run env=hopper algo=arc_gail seeds=5 total_steps=1000000 run_dir=runs/gpu/e2e \
   progress=false tensorboard=false time_budget_s=$(( BUDGET - ($(date +%s) - START) - 30 ))
 for f in results.json metrics.jsonl; do cp runs/gpu/e2e/$f "$R/e2e_$f" 2>/dev/null; done

@@ -2,6 +2,7 @@
 
     python benchmarks/learner.py --env hopper --algos gail arc_gail --seeds 1 5 --out learner.json
     python benchmarks/learner.py ... --critic-unroll 1 10 --loop-unroll 1 2
+    python benchmarks/learner.py --env hopper --algos arc_gail --seeds 5 --trace /tmp/trace --out learner.json
 
 The configs are the CLI's (`experiments.run.compose`: env file, algo file, the env's per-family
 overrides), the buffer holds random transitions of the env's shapes and the expert data are the
@@ -10,6 +11,13 @@ shipped demos; only the learning half of an iteration is compiled and timed (no 
 compiling one. `us_per_critic_step` is the call's time over its critic steps (`loops x critic_steps`,
 the discriminator and actor steps included): SARC takes 10 critic steps per agent step, SAC 1.
 
+`--trace DIR` profiles one more call per row (`jax.profiler.trace`, a Perfetto trace under DIR) and
+adds its summary to the row (`summarise_trace`): per device (a GPU's streams, or the host when there
+is none) the number of events in the call, their summed time, the time at least one was running
+(busy) against the call's span, and the names that took longest. Kernels per critic step and busy
+over span tell a launch-bound loop (many short kernels, the device idle between them) from a
+compute-bound one.
+
 Run as a script (not `-m`) so that `PYTHONPATH` chooses the tree measured: the same file times an
 earlier checkout of the library (`--label before`, `PYTHONPATH=<that tree>`) on the same card.
 """
@@ -17,6 +25,9 @@ earlier checkout of the library (`--label before`, `PYTHONPATH=<that tree>`) on 
 from __future__ import annotations
 
 import argparse
+import collections
+import glob
+import gzip
 import inspect
 import json
 import os
@@ -61,7 +72,71 @@ def fill_buffer(trainer, state, seed: int = 0):
     return state.replace(buffer=jax.vmap(replay.add)(state.buffer, data))
 
 
-def measure(trainer, seeds: int, repeats: int) -> dict:
+def summarise_trace(path: str, top: int = 12) -> dict:
+    """Summary of a Perfetto trace (`jax.profiler.trace(..., create_perfetto_trace=True)`).
+
+    Devices are the trace's processes named "/device:..." (a GPU's kernels and copies, one thread per
+    stream); with none (a CPU run), the host's XLA threads. Per device: events (complete events),
+    total_us (their summed durations), busy_us (the union of their intervals), span_us (first start
+    to last end), busy_fraction, and `top`: the `top` names by summed time (name, count, total_us).
+    """
+    with gzip.open(path, "rt") if path.endswith(".gz") else open(path) as f:
+        trace = json.load(f)
+    events = trace["traceEvents"] if isinstance(trace, dict) else trace
+    names = {e["pid"]: e["args"]["name"] for e in events if e.get("ph") == "M" and e.get("name") == "process_name"}
+    threads = {(e["pid"], e.get("tid")): e["args"]["name"] for e in events
+               if e.get("ph") == "M" and e.get("name") == "thread_name"}
+    devices = {pid for pid, name in names.items() if name.startswith("/device:")}
+
+    def on_host_xla(e):  # no device: the host threads that run XLA's programs
+        thread = threads.get((e["pid"], e.get("tid")), "")
+        return "XLA" in thread or "Eigen" in thread
+
+    groups: dict[str, list] = collections.defaultdict(list)
+    for e in events:
+        if e.get("ph") != "X" or "dur" not in e:
+            continue
+        if devices:
+            if e["pid"] in devices:
+                groups[names[e["pid"]]].append(e)
+        elif on_host_xla(e):
+            groups[names.get(e["pid"], "host")].append(e)
+    out = {}
+    for device, evs in sorted(groups.items()):
+        intervals = sorted((float(e["ts"]), float(e["ts"]) + float(e["dur"])) for e in evs)
+        busy, end = 0.0, -float("inf")
+        for start, stop in intervals:
+            if stop > end:
+                busy += stop - max(start, end)
+                end = stop
+        span = intervals[-1][1] - intervals[0][0]
+        by_name: dict[str, list] = collections.defaultdict(lambda: [0, 0.0])
+        for e in evs:
+            by_name[e["name"]][0] += 1
+            by_name[e["name"]][1] += float(e["dur"])
+        longest = sorted(by_name.items(), key=lambda kv: -kv[1][1])[:top]
+        out[device] = {
+            "events": len(evs),
+            "total_us": round(sum(float(e["dur"]) for e in evs), 1),
+            "busy_us": round(busy, 1),
+            "span_us": round(span, 1),
+            "busy_fraction": round(busy / span, 4) if span > 0 else None,
+            "top": [{"name": n[:160], "count": c, "total_us": round(t, 1)} for n, (c, t) in longest],
+        }
+    return out
+
+
+def trace_call(fn, state, trace_dir: str):
+    """One more call of `fn` under the profiler; (its state, the trace's summary)."""
+    pattern = os.path.join(trace_dir, "plugins", "profile", "*", "*perfetto_trace.json.gz")
+    before = set(glob.glob(pattern))
+    with jax.profiler.trace(trace_dir, create_perfetto_trace=True):
+        state = jax.block_until_ready(fn(state))
+    made = sorted(set(glob.glob(pattern)) - before)
+    return state, (summarise_trace(made[-1]) if made else {"error": f"no perfetto trace written under {trace_dir}"})
+
+
+def measure(trainer, seeds: int, repeats: int, trace_dir: str | None = None) -> dict:
     state = fill_buffer(trainer, trainer.init(list(range(seeds))))
     takes_steps = "steps" in inspect.signature(trainer._learn).parameters  # the earlier trainer's signature
     learn = (lambda s: trainer._learn(s, trainer.cfg.loops)[0]) if takes_steps else (lambda s: trainer._learn(s)[0])
@@ -77,6 +152,11 @@ def measure(trainer, seeds: int, repeats: int) -> dict:
     call = statistics.median(times)
     cfg = trainer.cfg
     critic_steps = cfg.loops * cfg.critic_steps
+    traced = {}
+    if trace_dir is not None:
+        state, summary = trace_call(fn, state, trace_dir)
+        per_step = {d: round(v["events"] / critic_steps, 2) for d, v in summary.items() if "events" in v}
+        traced = {"trace": summary, "trace_events_per_critic_step": per_step}
     finite = all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree_util.tree_leaves(state.agent)
                  if jnp.issubdtype(x.dtype, jnp.floating))
     return {
@@ -90,6 +170,7 @@ def measure(trainer, seeds: int, repeats: int) -> dict:
         "us_per_critic_step": 1e6 * call / critic_steps,
         "us_per_critic_step_per_seed": 1e6 * call / critic_steps / seeds,
         "finite": finite,
+        **traced,
     }
 
 
@@ -103,6 +184,7 @@ def main(argv=None) -> list[dict]:
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--label", default="today", help="names the tree measured (e.g. before)")
     p.add_argument("--set", nargs="*", default=[], help="extra key=value settings for every config")
+    p.add_argument("--trace", default=None, metavar="DIR", help="profile one more call per row into DIR")
     p.add_argument("--out", required=True, help="JSON path, rewritten after every measurement")
     args = p.parse_args(argv)
     rows: list[dict] = []
@@ -114,11 +196,11 @@ def main(argv=None) -> list[dict]:
                 spec, demos, trainer = build(args.env, algo, [*unroll, *args.set])
                 for seeds in args.seeds:
                     row = {"label": args.label, "env": args.env, "algo": algo, "critic_unroll": cu, "loop_unroll": lu,
-                           **measure(trainer, seeds, args.repeats),
+                           **measure(trainer, seeds, args.repeats, args.trace),
                            "device": getattr(device, "device_kind", device.platform), "jax": jax.__version__}
                     rows.append(row)
                     print(json.dumps({k: (round(v, 2) if isinstance(v, float) else v) for k, v in row.items()
-                                      if k != "calls_s"}), flush=True)
+                                      if k not in ("calls_s", "trace")}), flush=True)
                     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
                     with open(args.out, "w") as f:
                         json.dump({"benchmark": "learner", "command": " ".join(sys.argv), "results": rows}, f, indent=1)

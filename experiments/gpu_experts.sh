@@ -8,6 +8,8 @@
 # one GPU ran several times slower each (docs/EXPERTS.md), so a task has the card to itself. SEEDS
 # (default 4) seeds are vmapped and the best is kept. A call is limited to 10 minutes: the defaults (one task,
 # 480 s of training, ~60 s of compile and scoring) fit one call.
+# A task whose run folder is already there (an earlier call on the same warm machine, stopped by its
+# budget) is resumed from its last checkpoint (resume=true) and exported again.
 # EXPERT_ARGS adds training settings (key=value, e.g. "num_envs=128 train_every=128 loops=128").
 # Outputs under $OUT: experts.tar (envs/demos/<task>.npz, envs/experts/<task>.npz, the runs'
 # results.json and metrics.jsonl) and experts_log.txt.
@@ -24,10 +26,12 @@ if [ -d .whl ]; then
 fi
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee -a "$OUT/experts_log.txt"
 for task in $TASKS; do
+  resume=""
+  [ -f "/tmp/exp/runs/expert-$task/run.json" ] && resume="resume=true"
   python3 -m experiments.expert env="$task" seeds="${SEEDS:-4}" total_steps="${TOTAL_STEPS:-5000000}" \
     time_budget_s="$BUDGET" eval_every="${EVAL_EVERY:-50000}" progress=false tensorboard=false \
     run_dir="/tmp/exp/runs/expert-$task" out="/tmp/exp/envs/demos/$task.npz" \
-    policy_out="/tmp/exp/envs/experts/$task.npz" ${EXPERT_ARGS:-} > "/tmp/exp/$task.log" 2>&1
+    policy_out="/tmp/exp/envs/experts/$task.npz" ${EXPERT_ARGS:-} $resume >> "/tmp/exp/$task.log" 2>&1
 done
 for task in $TASKS; do
   echo "=== $task" >> "$OUT/experts_log.txt"

@@ -118,3 +118,46 @@ def test_compile_groups_compiles_every_group_of_the_suite():
     assert [g["algos"] for g in result["groups"]] == [["gail", "f_max_rkl"], ["bc"]]
     # initialisation, then the chunk and the evaluation (apart here) of each, compiled ahead
     assert all(g["programs"] == 3 for g in result["groups"]) and result["wall_s"] > 0
+
+
+def _learner_module():
+    spec = importlib.util.spec_from_file_location("learner_bench", "benchmarks/learner.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_trace_summary_counts_device_kernels_and_busy_time(tmp_path):
+    """benchmarks/learner.py's trace summary: a GPU's events on two streams, overlapping, with the host's
+    events left out; busy time is the union of the intervals, not their sum."""
+    learner = _learner_module()
+    events = [
+        {"ph": "M", "pid": 1, "name": "process_name", "args": {"name": "/host:CPU"}},
+        {"ph": "M", "pid": 2, "name": "process_name", "args": {"name": "/device:GPU:0"}},
+        {"ph": "X", "pid": 1, "tid": 9, "ts": 0.0, "dur": 500.0, "name": "PjitFunction(learn)"},
+        {"ph": "X", "pid": 2, "tid": 1, "ts": 10.0, "dur": 4.0, "name": "gemm"},
+        {"ph": "X", "pid": 2, "tid": 1, "ts": 20.0, "dur": 4.0, "name": "gemm"},
+        {"ph": "X", "pid": 2, "tid": 2, "ts": 22.0, "dur": 6.0, "name": "fusion.3"},
+        {"ph": "X", "pid": 2, "tid": 1, "ts": 100.0, "dur": 10.0, "name": "adam_fusion"},
+    ]
+    path = tmp_path / "t.json"
+    path.write_text(json.dumps({"traceEvents": events}))
+    summary = learner.summarise_trace(str(path), top=2)
+    assert list(summary) == ["/device:GPU:0"]
+    gpu = summary["/device:GPU:0"]
+    assert gpu["events"] == 4 and gpu["total_us"] == 24.0
+    assert gpu["busy_us"] == 4.0 + 8.0 + 10.0 and gpu["span_us"] == 100.0 and gpu["busy_fraction"] == 0.22
+    assert gpu["top"] == [{"name": "adam_fusion", "count": 1, "total_us": 10.0},
+                          {"name": "gemm", "count": 2, "total_us": 8.0}]
+
+
+def test_learner_benchmark_traces_a_call(tmp_path):
+    """--trace: one more profiled call per row, its summary in the row (here the host's, no GPU)."""
+    learner = _learner_module()
+    rows = learner.main(["--env", "driving1d", "--algos", "arc_gail", "--seeds", "1", "--repeats", "1",
+                         "--set", "loops=2", "hidden=[16,16]", "disc_hidden=[16,16]", "min_steps=10",
+                         "--trace", str(tmp_path / "trace"), "--out", str(tmp_path / "l.json")])
+    (row,) = rows
+    (device,) = row["trace"]
+    assert row["trace"][device]["events"] > 0 and row["trace_events_per_critic_step"][device] > 0
+    assert json.loads((tmp_path / "l.json").read_text())["results"][0]["trace"] == row["trace"]
