@@ -5,7 +5,8 @@
 Each algorithm runs as `experiments.run` would, into `<out>/<algo>/`; `<out>/table.md` holds
 mean ± std over seeds per algorithm, the expert row and ranks, and `<out>/curves.png` every
 algorithm's learning curve on one plot. Other key=value arguments are passed to every run. A
-finished algorithm (results.json present) is not run again.
+finished algorithm (results.json present) is not run again, unless total_steps now asks for more than
+it ran: then it is extended from its last checkpoint, as `experiments.run resume=true` extends a run.
 
 Algorithms that share a learner (`arc_jax.algorithms.learner_groups`: gail with f_max_rkl,
 arc_gail with arc_f_max_rkl, the Naive-Diff pair, when every other setting agrees) run as one
@@ -25,7 +26,7 @@ import sys
 import time
 
 from arc_jax.algorithms import learner_groups
-from arc_jax.runs import RESULTS_FILE, RUN_FILE, RunError, train_groups
+from arc_jax.runs import RESULTS_FILE, RUN_FILE, RunError, read_run_info, train_groups
 from experiments.args import parse_value
 from experiments.report import learning_curves, load_results, paper_rank, plot_curves, results_table
 from experiments.run import EXIT_BAD_INPUT, UsageError, compose, write_figures
@@ -60,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     results, timing, pending = [], {}, []
     for run in runs:
         finished = load_results(run.run_dir) if os.path.exists(os.path.join(run.run_dir, RESULTS_FILE)) else None
-        if finished is not None and finished.get("completed", True):
+        if finished is not None and finished.get("completed", True) and not extends(run):
             results.append(finished)
             continue
         if os.path.exists(os.path.join(run.run_dir, RUN_FILE)):
@@ -90,6 +91,11 @@ def main(argv: list[str] | None = None) -> int:
     print(table)
     print(f"\nwall clock per algorithm (s): {json.dumps({k: round(v, 1) for k, v in timing.items()})}; table in {out}")
     return 0
+
+
+def extends(run) -> bool:
+    """Whether `run` asks for more total_steps than the run in its directory was set to (its run.json)."""
+    return run.config.total_steps > read_run_info(run.run_dir)["config"]["total_steps"]
 
 
 def groups_of(runs: list, together: bool = True) -> list[list]:

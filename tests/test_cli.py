@@ -458,3 +458,25 @@ def test_suite_time_budget_spans_calls(tmp_path, capsys, monkeypatch):
     for algo, x in (("gail", "env_steps"), ("bc", "iteration")):  # BC's points are gradient steps
         assert json.loads((out / algo / "results.json").read_text())["completed"], algo
         assert [r[x] for r in read_metrics(str(out / algo))] == [100, 200, 300], algo
+
+
+def test_suite_extends_finished_runs_when_total_steps_grows(tmp_path, capsys):
+    """A finished table asked again for more total_steps goes on from each run's last checkpoint (its
+    evaluations continue, none redone), as an uninterrupted run of the larger budget would; asked for
+    the same budget again, nothing trains."""
+    out = tmp_path / "suite"
+    args = ["env=driving1d", "algos=[gail,f_max_rkl]", "seeds=1", f"out={out}", "eval_every=100", *TOY[1:]]
+    assert suite_cli.main([*args, "total_steps=200"]) == 0
+    assert suite_cli.main([*args, "total_steps=300"]) == 0
+    whole = tmp_path / "whole"
+    assert suite_cli.main([*args[:3], f"out={whole}", *args[4:], "total_steps=300"]) == 0
+    for algo in ("gail", "f_max_rkl"):
+        results = json.loads((out / algo / "results.json").read_text())
+        assert results["completed"] and results["total_env_steps"] == 300, algo
+        extended, uninterrupted = read_metrics(str(out / algo)), read_metrics(str(whole / algo))
+        assert [r["env_steps"] for r in extended] == [100, 200, 300], algo
+        np.testing.assert_allclose([r["eval_returns_per_seed"] for r in extended],
+                                   [r["eval_returns_per_seed"] for r in uninterrupted], rtol=1e-4)
+    capsys.readouterr()
+    assert suite_cli.main([*args, "total_steps=300"]) == 0
+    assert "wall clock per algorithm (s): {}" in capsys.readouterr().out
