@@ -17,10 +17,12 @@
 #             vmapped, every group compiled at once; the run folders (no checkpoints) in table_runs/
 #   compile   benchmarks/compile_groups.py: hopper's three pairs (5 seeds) compiled back to back, then in threads
 #   walker    walker2d arc_gail, 5M env steps, 5 seeds, through the CLI
-#   suite     experiments.suite env=$SUITE_ENV (default walker2d): the seven algorithms x 5 seeds at the env
-#             file's budget, with time_budget_s what the budget leaves; the same command again on the warm
-#             machine resumes it (a table spanning calls; with JAX_COMPILATION_CACHE_DIR the programs too).
-#             The run folders (no checkpoints) in suite_<env>/
+#   suite     experiments.suite env=$SUITE_ENV (default walker2d): the algorithms of $SUITE_ALGOS (default the
+#             seven; groups train in that order) x 5 seeds at the env file's budget, with time_budget_s what
+#             the budget leaves; the same command again on the warm machine resumes it (a table spanning
+#             calls; with JAX_COMPILATION_CACHE_DIR the programs too). The run folders (no checkpoints) in
+#             suite_<env>/: carried back as runs/gpu/suite_<env> to a later machine, their finished
+#             algorithms are not run again (a table spanning machines, one finished group at a time)
 #   physics   benchmarks/physics.py speed only (acting, zero actions), the four tasks, 128 and 1024 envs
 #   throughput peers seeds envs   the earlier throughput, peers and scaling benchmarks (peers at both physics
 #             settings: about 570 s, Brax's trainer about 215 s each with its evaluations; a call of its own)
@@ -91,7 +93,8 @@ stage walker 500 python3 -m experiments.run env=walker2d algo=arc_gail seeds=5 t
   run_dir=runs/gpu/walker progress=false tensorboard=false time_budget_s=$(( BUDGET - ($(date +%s) - START) - 30 ))
 for f in results.json metrics.jsonl; do cp runs/gpu/walker/$f "$R/walker_$f" 2>/dev/null; done
 SUITE_ENV=${SUITE_ENV:-walker2d}
-stage suite 150 python3 -m experiments.suite env="$SUITE_ENV" seeds=5 out="runs/gpu/suite_$SUITE_ENV" progress=false \
+SUITE_ALGOS=${SUITE_ALGOS:-"[arc_f_max_rkl,f_max_rkl,naive_diff_f_max_rkl,arc_gail,gail,naive_diff_gail,bc]"}
+stage suite 150 python3 -m experiments.suite env="$SUITE_ENV" algos="$SUITE_ALGOS" seeds=5 out="runs/gpu/suite_$SUITE_ENV" progress=false \
   tensorboard=false time_budget_s=$(( BUDGET - ($(date +%s) - START) - 60 ))
 copy_runs "runs/gpu/suite_$SUITE_ENV" "$R/suite_$SUITE_ENV"
 stage physics 240 python3 -m benchmarks.physics --skip-fidelity --settings brax env --num-envs 128 1024 \
