@@ -12,6 +12,8 @@
 #             and loop unroll variants (and the earlier tree's, from .base/, when present)
 #   profile   benchmarks/learner.py --trace: one profiled learner call per row (arc_gail and gail, 1 and 5
 #             seeds), each device's kernels, busy time against span and longest kernels
+#   flags     benchmarks/learner.py, arc_gail at 5 seeds, under XLA GPU options (Triton GEMMs off, command
+#             buffers off, graphs from one op), each row recording its XLA_FLAGS and compile time
 #   e2e       hopper arc_gail, 1M env steps, 5 seeds, through the CLI (results.json, metrics.jsonl)
 #   table     benchmarks/table.py: hopper's seven algorithms x 5 seeds at the env file's 1M (BC: its 300 steps), pairs
 #             vmapped, every group compiled at once; the run folders (no checkpoints) in table_runs/
@@ -83,6 +85,13 @@ stage learner 40 python3 benchmarks/learner.py --env hopper --algos arc_gail --s
   --loop-unroll 4 --out "$R/learner_loop_gpu.json"
 stage profile 150 python3 benchmarks/learner.py --env hopper --algos arc_gail gail --seeds 1 5 --repeats 3 \
   --trace /tmp/learner_trace --out "$R/learner_trace_gpu.json"
+# XLA's GPU options that could cut kernels or compile time, each in a fresh process (XLA_FLAGS is read once).
+i=0
+for flags in "" "--xla_gpu_enable_triton_gemm=false" "--xla_gpu_enable_command_buffer=" "--xla_gpu_graph_min_graph_size=1"; do
+  i=$((i + 1))
+  stage flags 60 env XLA_FLAGS="$flags" python3 benchmarks/learner.py --env hopper --algos arc_gail --seeds 5 \
+    --repeats 3 --out "$R/learner_flags${i}_gpu.json"
+done
 stage e2e 200 python3 -m experiments.run env=hopper algo=arc_gail seeds=5 total_steps=1000000 run_dir=runs/gpu/e2e \
   progress=false tensorboard=false time_budget_s=$(( BUDGET - ($(date +%s) - START) - 30 ))
 for f in results.json metrics.jsonl; do cp runs/gpu/e2e/$f "$R/e2e_$f" 2>/dev/null; done

@@ -197,7 +197,8 @@ def main(argv=None) -> list[dict]:
                 for seeds in args.seeds:
                     row = {"label": args.label, "env": args.env, "algo": algo, "critic_unroll": cu, "loop_unroll": lu,
                            **measure(trainer, seeds, args.repeats, args.trace),
-                           "device": getattr(device, "device_kind", device.platform), "jax": jax.__version__}
+                           "device": getattr(device, "device_kind", device.platform), "jax": jax.__version__,
+                           "xla_flags": os.environ.get("XLA_FLAGS", "")}
                     rows.append(row)
                     print(json.dumps({k: (round(v, 2) if isinstance(v, float) else v) for k, v in row.items()
                                       if k not in ("calls_s", "trace")}), flush=True)
