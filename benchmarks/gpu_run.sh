@@ -11,7 +11,8 @@
 #   learner   benchmarks/learner.py: us per critic step, gail and arc_gail, 1 and 5 seeds, the critic
 #             and loop unroll variants (and the earlier tree's, from .base/, when present)
 #   profile   benchmarks/learner.py --trace: one profiled learner call per row (arc_gail and gail, 1 and 5
-#             seeds), each device's kernels, busy time against span and longest kernels
+#             seeds), each device's kernels, busy time against span and longest kernels; then the two
+#             learners at 5 seeds one after another against at once in threads (--overlap)
 #   flags     benchmarks/learner.py, arc_gail at 5 seeds, under XLA GPU options (Triton GEMMs off, command
 #             buffers off, graphs from one op), each row recording its XLA_FLAGS and compile time
 #   e2e       hopper arc_gail, 1M env steps, 5 seeds, through the CLI (results.json, metrics.jsonl)
@@ -83,8 +84,8 @@ stage learner 90 python3 benchmarks/learner.py --env hopper --algos arc_gail --s
   --out "$R/learner_gpu.json"
 stage learner 40 python3 benchmarks/learner.py --env hopper --algos arc_gail --seeds 5 --critic-unroll 10 \
   --loop-unroll 4 --out "$R/learner_loop_gpu.json"
-stage profile 150 python3 benchmarks/learner.py --env hopper --algos arc_gail gail --seeds 1 5 --repeats 3 \
-  --trace /tmp/learner_trace --out "$R/learner_trace_gpu.json"
+stage profile 200 python3 benchmarks/learner.py --env hopper --algos arc_gail gail --seeds 1 5 --repeats 3 \
+  --trace /tmp/learner_trace --overlap --out "$R/learner_trace_gpu.json"
 # XLA's GPU options that could cut kernels or compile time, each in a fresh process (XLA_FLAGS is read once).
 i=0
 for flags in "" "--xla_gpu_enable_triton_gemm=false" "--xla_gpu_enable_command_buffer=" "--xla_gpu_graph_min_graph_size=1"; do

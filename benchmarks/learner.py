@@ -16,7 +16,9 @@ adds its summary to the row (`summarise_trace`): per device (a GPU's streams, or
 is none) the number of events in the call, their summed time, the time at least one was running
 (busy) against the call's span, and the names that took longest. Kernels per critic step and busy
 over span tell a launch-bound loop (many short kernels, the device idle between them) from a
-compute-bound one.
+compute-bound one. `--overlap` then times the algorithms' calls (the first unroll setting, the largest
+seed count) one after another and at once in threads, each in its own: `threads_over_apart` below 1 says
+programs of different threads share the device (the suite's groups could train side by side).
 
 Run as a script (not `-m`) so that `PYTHONPATH` chooses the tree measured: the same file times an
 earlier checkout of the library (`--label before`, `PYTHONPATH=<that tree>`) on the same card.
@@ -136,11 +138,44 @@ def trace_call(fn, state, trace_dir: str):
     return state, (summarise_trace(made[-1]) if made else {"error": f"no perfetto trace written under {trace_dir}"})
 
 
-def measure(trainer, seeds: int, repeats: int, trace_dir: str | None = None) -> dict:
+def learner_call(trainer, seeds: int):
+    """(the jitted, seed-vmapped learning call with its state donated, its first state)."""
     state = fill_buffer(trainer, trainer.init(list(range(seeds))))
     takes_steps = "steps" in inspect.signature(trainer._learn).parameters  # the earlier trainer's signature
     learn = (lambda s: trainer._learn(s, trainer.cfg.loops)[0]) if takes_steps else (lambda s: trainer._learn(s)[0])
-    fn = jax.jit(jax.vmap(learn), donate_argnums=0)
+    return jax.jit(jax.vmap(learn), donate_argnums=0), state
+
+
+def overlap(calls: list, repeats: int) -> dict:
+    """Several learners' calls one after another against all at once, one thread each (median of
+    `repeats` rounds, each call compiled before): whether the device runs programs of different
+    threads side by side, or the host's launches were what bounded them.
+    calls: [(fn, state)] as `learner_call` gives them; each round calls every fn once."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    states = [jax.block_until_ready(fn(state)) for fn, state in calls]  # compiled, first call done
+    fns = [fn for fn, _ in calls]
+
+    def one(i):
+        states[i] = jax.block_until_ready(fns[i](states[i]))
+
+    apart, together = [], []
+    with ThreadPoolExecutor(max_workers=len(fns)) as pool:
+        for _ in range(repeats):
+            t = time.perf_counter()
+            for i in range(len(fns)):
+                one(i)
+            apart.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            list(pool.map(one, range(len(fns))))
+            together.append(time.perf_counter() - t)
+    a, b = statistics.median(apart), statistics.median(together)
+    return {"apart_s": a, "threads_s": b, "threads_over_apart": b / a, "apart_calls_s": apart,
+            "threads_calls_s": together}
+
+
+def measure(trainer, seeds: int, repeats: int, trace_dir: str | None = None) -> dict:
+    fn, state = learner_call(trainer, seeds)
     t = time.perf_counter()
     state = jax.block_until_ready(fn(state))
     first = time.perf_counter() - t
@@ -185,15 +220,24 @@ def main(argv=None) -> list[dict]:
     p.add_argument("--label", default="today", help="names the tree measured (e.g. before)")
     p.add_argument("--set", nargs="*", default=[], help="extra key=value settings for every config")
     p.add_argument("--trace", default=None, metavar="DIR", help="profile one more call per row into DIR")
+    p.add_argument("--overlap", action="store_true",
+                   help="then the algos' calls at the largest seed count in threads against one after another")
     p.add_argument("--out", required=True, help="JSON path, rewritten after every measurement")
     args = p.parse_args(argv)
     rows: list[dict] = []
     device = jax.devices()[0]
+    trainers = {}
+
+    def write():
+        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+        with open(args.out, "w") as f:
+            json.dump({"benchmark": "learner", "command": " ".join(sys.argv), "results": rows}, f, indent=1)
     for algo in args.algos:
         for cu in args.critic_unroll:
             for lu in args.loop_unroll:
                 unroll = [] if args.label == "before" else [f"critic_unroll={cu}", f"loop_unroll={lu}"]
                 spec, demos, trainer = build(args.env, algo, [*unroll, *args.set])
+                trainers.setdefault(algo, trainer)
                 for seeds in args.seeds:
                     row = {"label": args.label, "env": args.env, "algo": algo, "critic_unroll": cu, "loop_unroll": lu,
                            **measure(trainer, seeds, args.repeats, args.trace),
@@ -202,13 +246,21 @@ def main(argv=None) -> list[dict]:
                     rows.append(row)
                     print(json.dumps({k: (round(v, 2) if isinstance(v, float) else v) for k, v in row.items()
                                       if k not in ("calls_s", "trace")}), flush=True)
-                    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-                    with open(args.out, "w") as f:
-                        json.dump({"benchmark": "learner", "command": " ".join(sys.argv), "results": rows}, f, indent=1)
+                    write()
                 if args.label == "before":
                     break
             if args.label == "before":
                 break
+    if args.overlap and len(trainers) > 1:
+        seeds = max(args.seeds)
+        row = {"label": args.label, "env": args.env, "overlap": list(trainers), "seeds": seeds,
+               **overlap([learner_call(t, seeds) for t in trainers.values()], args.repeats),
+               "device": getattr(device, "device_kind", device.platform), "jax": jax.__version__,
+               "xla_flags": os.environ.get("XLA_FLAGS", "")}
+        rows.append(row)
+        print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()
+                          if not k.endswith("calls_s")}), flush=True)
+        write()
     return rows
 
 

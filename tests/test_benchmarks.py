@@ -151,13 +151,17 @@ def test_trace_summary_counts_device_kernels_and_busy_time(tmp_path):
                           {"name": "gemm", "count": 2, "total_us": 8.0}]
 
 
-def test_learner_benchmark_traces_a_call(tmp_path):
-    """--trace: one more profiled call per row, its summary in the row (here the host's, no GPU)."""
+def test_learner_benchmark_traces_and_overlaps_calls(tmp_path):
+    """--trace: one more profiled call per row, its summary in the row (here the host's, no GPU);
+    --overlap: a last row timing both algorithms' calls one after another and in threads."""
     learner = _learner_module()
-    rows = learner.main(["--env", "driving1d", "--algos", "arc_gail", "--seeds", "1", "--repeats", "1",
+    rows = learner.main(["--env", "driving1d", "--algos", "arc_gail", "gail", "--seeds", "1", "--repeats", "1",
                          "--set", "loops=2", "hidden=[16,16]", "disc_hidden=[16,16]", "min_steps=10",
-                         "--trace", str(tmp_path / "trace"), "--out", str(tmp_path / "l.json")])
-    (row,) = rows
-    (device,) = row["trace"]
-    assert row["trace"][device]["events"] > 0 and row["trace_events_per_critic_step"][device] > 0
-    assert json.loads((tmp_path / "l.json").read_text())["results"][0]["trace"] == row["trace"]
+                         "--trace", str(tmp_path / "trace"), "--overlap", "--out", str(tmp_path / "l.json")])
+    arc, gail, both = rows
+    for row in (arc, gail):
+        (device,) = row["trace"]
+        assert row["trace"][device]["events"] > 0 and row["trace_events_per_critic_step"][device] > 0
+    assert json.loads((tmp_path / "l.json").read_text())["results"][0]["trace"] == arc["trace"]
+    assert both["overlap"] == ["arc_gail", "gail"] and both["apart_s"] > 0 and both["threads_s"] > 0
+    assert len(both["apart_calls_s"]) == len(both["threads_calls_s"]) == 1
