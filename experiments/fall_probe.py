@@ -13,6 +13,7 @@ through the floor below the healthy height 0.2, and a forceful action throws it 
 from __future__ import annotations
 
 import json
+import os
 import sys
 
 import jax
@@ -24,6 +25,7 @@ from envs.registry import make_env
 from envs.spec import BRAX_TASKS
 
 AMPLITUDES = (0.0, 0.1, 0.3, 0.5, 1.0)
+ENV_FILES = os.path.join(os.path.dirname(__file__), "conf", "env")
 
 
 def probe(env_name: str, physics: dict | None, steps: int) -> list[dict]:
@@ -59,7 +61,7 @@ def main(argv: list[str]) -> dict:
     unknown = sorted(set(given) - {"env", "steps", "out"})
     if unknown:
         raise SystemExit(f"fall_probe takes env, steps, out; not {unknown}")
-    file_physics = OmegaConf.to_container(OmegaConf.load(f"experiments/conf/env/{env_name}.yaml")).get("physics")
+    file_physics = OmegaConf.to_container(OmegaConf.load(os.path.join(ENV_FILES, f"{env_name}.yaml"))).get("physics")
     steps = int(given.get("steps", 300))
     out = {"env": env_name, "steps": steps, "physics": {}}
     for name, physics in (("brax", None), ("env", file_physics)):
