@@ -150,10 +150,10 @@ def overlap(calls: list, repeats: int) -> dict:
     """Several learners' calls one after another against all at once, one thread each (median of
     `repeats` rounds, each call compiled before): whether the device runs programs of different
     threads side by side, or the host's launches were what bounded them.
-    calls: [(fn, state)] as `learner_call` gives them; each round calls every fn once."""
+    calls: [(fn, state)] as `measure` keeps them; each round calls every fn once."""
     from concurrent.futures import ThreadPoolExecutor
 
-    states = [jax.block_until_ready(fn(state)) for fn, state in calls]  # compiled, first call done
+    states = [jax.block_until_ready(fn(state)) for fn, state in calls]  # each compiled and called before
     fns = [fn for fn, _ in calls]
 
     def one(i):
@@ -174,7 +174,8 @@ def overlap(calls: list, repeats: int) -> dict:
             "threads_calls_s": together}
 
 
-def measure(trainer, seeds: int, repeats: int, trace_dir: str | None = None) -> dict:
+def measure(trainer, seeds: int, repeats: int, trace_dir: str | None = None, kept: list | None = None) -> dict:
+    """The row of one trainer at `seeds`; its compiled call and last state are appended to `kept`."""
     fn, state = learner_call(trainer, seeds)
     t = time.perf_counter()
     state = jax.block_until_ready(fn(state))
@@ -194,6 +195,8 @@ def measure(trainer, seeds: int, repeats: int, trace_dir: str | None = None) -> 
         traced = {"trace": summary, "trace_events_per_critic_step": per_step}
     finite = all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree_util.tree_leaves(state.agent)
                  if jnp.issubdtype(x.dtype, jnp.floating))
+    if kept is not None:
+        kept.append((fn, state))
     return {
         "seeds": seeds,
         "loops": cfg.loops,
@@ -226,7 +229,7 @@ def main(argv=None) -> list[dict]:
     args = p.parse_args(argv)
     rows: list[dict] = []
     device = jax.devices()[0]
-    trainers = {}
+    kept: dict[str, list] = {}  # per algorithm, the first unroll setting's calls at the largest seed count
 
     def write():
         os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
@@ -237,10 +240,11 @@ def main(argv=None) -> list[dict]:
             for lu in args.loop_unroll:
                 unroll = [] if args.label == "before" else [f"critic_unroll={cu}", f"loop_unroll={lu}"]
                 spec, demos, trainer = build(args.env, algo, [*unroll, *args.set])
-                trainers.setdefault(algo, trainer)
                 for seeds in args.seeds:
+                    keep = args.overlap and algo not in kept and seeds == max(args.seeds)
+                    calls = kept.setdefault(algo, []) if keep else None
                     row = {"label": args.label, "env": args.env, "algo": algo, "critic_unroll": cu, "loop_unroll": lu,
-                           **measure(trainer, seeds, args.repeats, args.trace),
+                           **measure(trainer, seeds, args.repeats, args.trace, calls),
                            "device": getattr(device, "device_kind", device.platform), "jax": jax.__version__,
                            "xla_flags": os.environ.get("XLA_FLAGS", "")}
                     rows.append(row)
@@ -251,10 +255,9 @@ def main(argv=None) -> list[dict]:
                     break
             if args.label == "before":
                 break
-    if args.overlap and len(trainers) > 1:
-        seeds = max(args.seeds)
-        row = {"label": args.label, "env": args.env, "overlap": list(trainers), "seeds": seeds,
-               **overlap([learner_call(t, seeds) for t in trainers.values()], args.repeats),
+    if args.overlap and len(kept) > 1:
+        row = {"label": args.label, "env": args.env, "overlap": list(kept), "seeds": max(args.seeds),
+               **overlap([calls[0] for calls in kept.values()], args.repeats),
                "device": getattr(device, "device_kind", device.platform), "jax": jax.__version__,
                "xla_flags": os.environ.get("XLA_FLAGS", "")}
         rows.append(row)
