@@ -150,7 +150,7 @@ def overlap(calls: list, repeats: int) -> dict:
     """Several learners' calls one after another against all at once, one thread each (median of
     `repeats` rounds, each call compiled before): whether the device runs programs of different
     threads side by side, or the host's launches were what bounded them.
-    calls: [(fn, state)] as `measure` keeps them; each round calls every fn once."""
+    calls: [(fn, state)] as `measure` returns them; each round calls every fn once."""
     from concurrent.futures import ThreadPoolExecutor
 
     states = [jax.block_until_ready(fn(state)) for fn, state in calls]  # each compiled and called before
@@ -174,8 +174,8 @@ def overlap(calls: list, repeats: int) -> dict:
             "threads_calls_s": together}
 
 
-def measure(trainer, seeds: int, repeats: int, trace_dir: str | None = None, kept: list | None = None) -> dict:
-    """The row of one trainer at `seeds`; its compiled call and last state are appended to `kept`."""
+def measure(trainer, seeds: int, repeats: int, trace_dir: str | None = None) -> tuple[dict, tuple]:
+    """The row of one trainer at `seeds`, and its compiled call with its last state (fn, state)."""
     fn, state = learner_call(trainer, seeds)
     t = time.perf_counter()
     state = jax.block_until_ready(fn(state))
@@ -195,8 +195,6 @@ def measure(trainer, seeds: int, repeats: int, trace_dir: str | None = None, kep
         traced = {"trace": summary, "trace_events_per_critic_step": per_step}
     finite = all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree_util.tree_leaves(state.agent)
                  if jnp.issubdtype(x.dtype, jnp.floating))
-    if kept is not None:
-        kept.append((fn, state))
     return {
         "seeds": seeds,
         "loops": cfg.loops,
@@ -209,7 +207,7 @@ def measure(trainer, seeds: int, repeats: int, trace_dir: str | None = None, kep
         "us_per_critic_step_per_seed": 1e6 * call / critic_steps / seeds,
         "finite": finite,
         **traced,
-    }
+    }, (fn, state)
 
 
 def main(argv=None) -> list[dict]:
@@ -229,7 +227,9 @@ def main(argv=None) -> list[dict]:
     args = p.parse_args(argv)
     rows: list[dict] = []
     device = jax.devices()[0]
-    kept: dict[str, list] = {}  # per algorithm, the first unroll setting's calls at the largest seed count
+    machine = {"device": getattr(device, "device_kind", device.platform), "jax": jax.__version__,
+               "xla_flags": os.environ.get("XLA_FLAGS", "")}
+    kept: dict[str, tuple] = {}  # per algorithm, the first unroll setting's call at the largest seed count
 
     def write():
         os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
@@ -241,12 +241,11 @@ def main(argv=None) -> list[dict]:
                 unroll = [] if args.label == "before" else [f"critic_unroll={cu}", f"loop_unroll={lu}"]
                 spec, demos, trainer = build(args.env, algo, [*unroll, *args.set])
                 for seeds in args.seeds:
-                    keep = args.overlap and algo not in kept and seeds == max(args.seeds)
-                    calls = kept.setdefault(algo, []) if keep else None
+                    measured, call = measure(trainer, seeds, args.repeats, args.trace)
+                    if args.overlap and seeds == max(args.seeds):
+                        kept.setdefault(algo, call)
                     row = {"label": args.label, "env": args.env, "algo": algo, "critic_unroll": cu, "loop_unroll": lu,
-                           **measure(trainer, seeds, args.repeats, args.trace, calls),
-                           "device": getattr(device, "device_kind", device.platform), "jax": jax.__version__,
-                           "xla_flags": os.environ.get("XLA_FLAGS", "")}
+                           **measured, **machine}
                     rows.append(row)
                     print(json.dumps({k: (round(v, 2) if isinstance(v, float) else v) for k, v in row.items()
                                       if k not in ("calls_s", "trace")}), flush=True)
@@ -257,9 +256,7 @@ def main(argv=None) -> list[dict]:
                 break
     if args.overlap and len(kept) > 1:
         row = {"label": args.label, "env": args.env, "overlap": list(kept), "seeds": max(args.seeds),
-               **overlap([calls[0] for calls in kept.values()], args.repeats),
-               "device": getattr(device, "device_kind", device.platform), "jax": jax.__version__,
-               "xla_flags": os.environ.get("XLA_FLAGS", "")}
+               **overlap(list(kept.values()), args.repeats), **machine}
         rows.append(row)
         print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()
                           if not k.endswith("calls_s")}), flush=True)
