@@ -23,6 +23,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from benchmarks.throughput import device_fields
+
 
 def trainer(env: str, algo: str, seeds: int, along: bool, settings: list[str]):
     from arc_jax.runs import prepare
@@ -91,9 +93,8 @@ def main(argv=None) -> dict:
         raise SystemExit(f"eval_along does not apply here: a chunk holds {along.schedule.chunk_iterations} iterations "
                          f"of {along.cfg.train_every // along.cfg.num_envs} steps per env, an episode "
                          f"{along.episode_length}; raise eval_every")
-    device = jax.devices()[0]
     out = {"benchmark": "along", "env": args.env, "algo": args.algo, "seeds": args.seeds, "settings": args.set,
-           "device": getattr(device, "device_kind", device.platform), "jax": jax.__version__}
+           **device_fields()}
     if args.compile_only:
         out["along"] = compile_seconds(along, args.seeds)
         out["apart"] = compile_seconds(apart, args.seeds)

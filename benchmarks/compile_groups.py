@@ -18,6 +18,8 @@ import subprocess
 import sys
 import time
 
+from benchmarks.throughput import device_fields
+
 DEFAULT_ALGOS = ("arc_gail", "arc_f_max_rkl", "gail", "f_max_rkl", "naive_diff_gail", "naive_diff_f_max_rkl")
 
 
@@ -48,7 +50,6 @@ def measure(env: str, algos: list[str], seeds: int, settings: list[str], mode: s
 
 
 def main(argv=None) -> dict:
-    import jax
 
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--env", default="hopper")
@@ -62,9 +63,8 @@ def main(argv=None) -> dict:
         result = measure(args.env, args.algos, args.seeds, args.set, args.mode)
         print(json.dumps(result))
         return result
-    device = jax.devices()[0]
     out = {"benchmark": "compile-groups", "command": " ".join(sys.argv), "env": args.env, "seeds": args.seeds,
-           "algos": args.algos, "device": getattr(device, "device_kind", device.platform), "jax": jax.__version__,
+           "algos": args.algos, **device_fields(),
            "cpu_count": os.cpu_count(), "modes": []}
     for mode in ("serial", "threads"):
         cmd = [sys.executable, "-m", "benchmarks.compile_groups", "--env", args.env, "--seeds", str(args.seeds),

@@ -41,6 +41,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from benchmarks.throughput import device_fields
+
 
 def build(env: str, algo: str, overrides: list[str]):
     from experiments.run import compose
@@ -226,9 +228,7 @@ def main(argv=None) -> list[dict]:
     p.add_argument("--out", required=True, help="JSON path, rewritten after every measurement")
     args = p.parse_args(argv)
     rows: list[dict] = []
-    device = jax.devices()[0]
-    machine = {"device": getattr(device, "device_kind", device.platform), "jax": jax.__version__,
-               "xla_flags": os.environ.get("XLA_FLAGS", "")}
+    machine = {**device_fields(), "xla_flags": os.environ.get("XLA_FLAGS", "")}
     kept: dict[str, tuple] = {}  # per algorithm, the first unroll setting's call at the largest seed count
 
     def write():

@@ -19,7 +19,7 @@ import os
 import sys
 import time
 
-import jax
+from benchmarks.throughput import device_fields
 
 PAPER_ALGOS = ("arc_f_max_rkl", "f_max_rkl", "arc_gail", "gail", "naive_diff_f_max_rkl", "naive_diff_gail", "bc")
 
@@ -42,9 +42,8 @@ def main(argv=None) -> dict:
     t_start = time.time()
     runs = [compose([f"env={args.env}", f"algo={a}", f"seeds={args.seeds}", f"run_dir={os.path.join(runs_dir, a)}",
                      "progress=false", "tensorboard=false", *args.set]) for a in args.algos]
-    device = jax.devices()[0]
     out = {"benchmark": "table", "command": " ".join(sys.argv), "env": args.env, "seeds": args.seeds,
-           "device": getattr(device, "device_kind", device.platform), "jax": jax.__version__, "runs": runs_dir,
+           **device_fields(), "runs": runs_dir,
            "algos": {}, "groups": []}
 
     def write():

@@ -151,14 +151,18 @@ def cpu_model() -> str:
     return platform.processor() or "unknown"
 
 
+def device_fields() -> dict:
+    """The card (or CPU) and the jax version, the two fields every benchmark's JSON starts with."""
+    dev = jax.devices()[0]
+    return {"device": getattr(dev, "device_kind", dev.platform), "jax": jax.__version__}
+
+
 def device_info() -> dict:
     """The device, the library versions and the host, printed and stored with every result."""
-    dev = jax.devices()[0]
     info = {
-        "platform": dev.platform,
-        "device": getattr(dev, "device_kind", str(dev)),
+        "platform": jax.devices()[0].platform,
+        **device_fields(),
         "device_count": jax.device_count(),
-        "jax": jax.__version__,
         "python": platform.python_version(),
         "cpu": cpu_model(),
         "cpu_count": os.cpu_count(),
