@@ -24,8 +24,8 @@ def act(parts: Parts, state: TrainState, random_actions: jax.Array, along=None):
     """`train_every / num_envs` vectorised env steps; transitions go into the buffer at once.
 
     random_actions: a bool scalar, uniform actions instead of the policy's (warm-up). One fresh
-    reset state per env is drawn per iteration (not per step: an MJX reset costs about a step)
-    and used by any env whose episode ends during the iteration. Returns the state and
+    reset state per env is drawn per iteration (not per step, which would add a vectorised reset to
+    every env step) and used by any env whose episode ends during the iteration. Returns the state and
     {"train_return_sum", "train_episodes"} of the episodes that ended.
 
     along: (start, eval_key, active) when the evaluation rides along (`Parts.eval_rows` > 0). `start`

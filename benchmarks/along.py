@@ -1,15 +1,17 @@
 """The evaluation along the chunks against the separate rollout: the same returns, and the programs'
 trace and compile seconds.
 
-    python -m benchmarks.along --env hopper --algo arc_gail --seeds 5 --compile-only
+    python -m benchmarks.along --env hopper --algo arc_gail --seeds 5 --compile-only [--brax-reset]
     python -m benchmarks.along --env hopper --seeds 2 --chunks 2 --set episode_length=30 num_envs=4 \
         train_every=20 eval_every=400 total_steps=800 min_steps=100 loops=2 eval_episodes=4 hidden=[32,32]
 
 Both trainers are the CLI's (`experiments.run.compose`, then `eval_along=true` / `false`). Compile: each
-program `jit(vmap(...)).lower(...)` then `.compile()`, timed apart. Returns: `--chunks` chunks of both;
-after each, the largest difference between the along chunk's `eval_returns` (the state it started
-from) and `Trainer.evaluate` of the apart trainer's state at that point with the same key, and the
-largest difference of the two trainers' actor parameters.
+program `jit(vmap(...)).lower(...)` then `.compile()`, timed apart, with its StableHLO's line count;
+`--brax-reset` builds the Mujoco tasks' resets with Brax's own MJX init (MuJoCo's full forward pass)
+instead of `envs.brax_tasks.kinematic_init`, the same trajectories (`tests/test_envs.py`).
+Returns: `--chunks` chunks of both; after each, the largest difference between the along chunk's
+`eval_returns` (the state it started from) and `Trainer.evaluate` of the apart trainer's state at that
+point with the same key, and the largest difference of the two trainers' actor parameters.
 """
 
 from __future__ import annotations
@@ -44,7 +46,8 @@ def compile_seconds(t, seeds: int) -> dict:
         lowered = fn.lower(*args)
         traced = time.perf_counter()
         compiled = lowered.compile()
-        return compiled, {"trace_s": round(traced - start, 2), "compile_s": round(time.perf_counter() - traced, 2)}
+        return compiled, {"trace_s": round(traced - start, 2), "compile_s": round(time.perf_counter() - traced, 2),
+                          "stablehlo_lines": lowered.as_text().count("\n")}
 
     keys = jnp.stack([jax.random.PRNGKey(s) for s in range(seeds)])
     ids = jnp.zeros((seeds,), jnp.int32)
@@ -85,16 +88,20 @@ def main(argv=None) -> dict:
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--chunks", type=int, default=2)
     p.add_argument("--compile-only", action="store_true")
+    p.add_argument("--brax-reset", action="store_true", help="Brax's MJX reset (its full forward pass), not ours")
     p.add_argument("--set", nargs="*", default=[], help="key=value settings for both trainers")
     p.add_argument("--out")
     args = p.parse_args(argv)
     along, apart = (trainer(args.env, args.algo, args.seeds, flag, args.set) for flag in (True, False))
+    if args.brax_reset:
+        for t in (along, apart):
+            del t.parts.env.unwrapped.pipeline_init  # back to Brax's PipelineEnv.pipeline_init
     if not along.evaluates_along:
         raise SystemExit(f"eval_along does not apply here: a chunk holds {along.schedule.chunk_iterations} iterations "
                          f"of {along.cfg.train_every // along.cfg.num_envs} steps per env, an episode "
                          f"{along.episode_length}; raise eval_every")
     out = {"benchmark": "along", "env": args.env, "algo": args.algo, "seeds": args.seeds, "settings": args.set,
-           **device_fields()}
+           "reset": "brax" if args.brax_reset else "kinematic", **device_fields()}
     if args.compile_only:
         out["along"] = compile_seconds(along, args.seeds)
         out["apart"] = compile_seconds(apart, args.seeds)

@@ -15,6 +15,14 @@ halfcheetah; Newton, 1 iteration, 4 line-search iterations (and Euler damping of
 The experiments' defaults are in `experiments/conf/env/<name>.yaml` (`physics:`), measured by
 `benchmarks/physics.py`.
 
+Reset (MJX only): Brax's MJX `pipeline.init` runs MuJoCo's whole forward pass (collisions, the
+constraint solver) on the start it draws; ours (`kinematic_init`) computes only what a reset state is
+read for: the positions and body velocities (kinematics, centres of mass, their velocities) that the
+observation and the next step's reward use. `mjx.step` recomputes everything else from qpos and qvel
+before it integrates (and the solver's warm start is zero either way), so every observation, reward,
+termination and later state is Brax's to the bit (`tests/test_envs.py`), and the training chunk, which
+draws a reset per env per iteration, compiles about a fifth faster (`benchmarks/RESULTS.md`).
+
 Observation / action sizes (Brax 0.14.2, which drops the Gym v2 contact forces):
 ant 27 / 8, halfcheetah 17 / 6, hopper 11 / 3, walker2d 17 / 6.
 """
@@ -26,7 +34,9 @@ from collections.abc import Mapping
 import brax.envs
 import jax
 import jax.numpy as jnp
+from brax.base import Motion, Transform
 from brax.envs.base import Env, State, Wrapper
+from brax.mjx import pipeline as mjx_pipeline
 from mujoco import mjx
 
 from arc_jax.bridge.mujoco_sim import PHYSICS_KEYS
@@ -51,6 +61,35 @@ class ClipAction(Wrapper):
         # Brax's own property runs an eager, op-by-op `reset` (seconds per env on CPU); the shape
         # of an abstract evaluation is the same number at no cost.
         return int(jax.eval_shape(self.env.reset, jax.random.PRNGKey(0)).obs.shape[-1])
+
+
+def kinematic_init(sys, q: jax.Array, qd: jax.Array, act: jax.Array | None = None,
+                   ctrl: jax.Array | None = None) -> mjx_pipeline.State:
+    """Brax's MJX `pipeline.init` state for (q [q_size], qd [qd_size]) with the positions (x) and body
+    velocities (xd) computed, not the forces, contacts and accelerations of a full forward pass (left
+    as `mjx.make_data` has them: the next `mjx.step` computes them from qpos and qvel)."""
+    data = mjx.make_data(sys).replace(qpos=q, qvel=qd)
+    if act is not None:
+        data = data.replace(act=act)
+    if ctrl is not None:
+        data = data.replace(ctrl=ctrl)
+    data = mjx.com_vel(sys, mjx.com_pos(sys, mjx.kinematics(sys, data)))
+    # As Brax's init builds them from the same fields.
+    x = Transform(pos=data.xpos[1:], rot=data.xquat[1:])
+    cvel = Motion(vel=data.cvel[1:, 3:], ang=data.cvel[1:, :3])
+    offset = Transform.create(pos=data.xpos[1:, :] - data.subtree_com[sys.body_rootid[1:]])
+    fields = dict(data.__dict__, contact=mjx_pipeline._reformat_contact(sys, data.contact))
+    return mjx_pipeline.State(q=data.qpos, qd=data.qvel, x=x, xd=offset.vmap().do(cvel), **fields)
+
+
+def _reset_by_kinematics(pipeline_env: Env) -> None:
+    """Make `pipeline_env`'s reset draw its start as Brax's does and build it with `kinematic_init` (of
+    the env's system at reset time, so solver options set later apply)."""
+
+    def pipeline_init(q, qd, act=None, ctrl=None):
+        return kinematic_init(pipeline_env.sys, q, qd, act, ctrl)
+
+    pipeline_env.pipeline_init = pipeline_init
 
 
 def check_physics(physics: Mapping | None) -> dict | None:
@@ -85,7 +124,8 @@ def _set_physics(env: Env, physics: dict) -> None:
 
 
 def make_brax_env(name: str, backend: str = "mjx", physics: Mapping | None = None) -> Env:
-    """Brax's env `name` on `backend`, with actions clipped to [-1, 1].
+    """Brax's env `name` on `backend`, with actions clipped to [-1, 1] (and, on MJX, reset through
+    `kinematic_init`).
 
     physics: None (Brax's own solver options) or a mapping of some of PHYSICS_KEYS (MJX only).
     """
@@ -97,6 +137,8 @@ def make_brax_env(name: str, backend: str = "mjx", physics: Mapping | None = Non
     if physics is not None and backend != "mjx":
         raise ValueError(f"physics settings ({', '.join(PHYSICS_KEYS)}) apply to the mjx backend only, not '{backend}'")
     env = ClipAction(brax.envs.get_environment(name, backend=backend))
+    if backend == "mjx":
+        _reset_by_kinematics(env.unwrapped)
     if physics:
         _set_physics(env, physics)
     return env

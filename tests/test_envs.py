@@ -185,3 +185,42 @@ def test_shipped_mujoco_demos_and_experts_load(name: str):
     policy = load_policy(os.path.join(os.path.dirname(spec.demo_path), "..", "experts", f"{name}.npz"))
     action = policy(demos.obs[0, 0])
     assert action.shape == (spec.action_size,) and np.all(np.abs(action) <= 1.0)
+
+
+@pytest.mark.parametrize("name", BRAX_TASKS)
+def test_kinematic_reset_gives_braxs_trajectories_to_the_bit(name: str):
+    """Our MJX reset (`envs.brax_tasks.kinematic_init`: kinematics and body velocities only) against
+    Brax's own (MuJoCo's full forward pass) from the same keys: the reset states' observations,
+    positions and body velocities, then 20 steps of random actions (terminations among them), obs,
+    reward and done, are equal to the bit. The resets themselves differ (Brax's computed the
+    accelerations; ours left them zero), so the two really are different computations. Both batches
+    step as one (a step does not involve the reset), so the MJX step compiles once."""
+    from envs.brax_tasks import make_brax_env
+
+    ours = make_brax_env(name, "mjx").unwrapped
+    braxs = make_brax_env(name, "mjx").unwrapped
+    del braxs.pipeline_init  # back to Brax's PipelineEnv.pipeline_init
+    n = 4
+    keys = jax.random.split(jax.random.PRNGKey(3), n)
+    actions = jax.random.uniform(jax.random.PRNGKey(4), (20, n, ours.action_size), minval=-1.0, maxval=1.0)
+
+    def roll():
+        starts = [jax.vmap(env.reset)(keys) for env in (ours, braxs)]
+        start = jax.tree_util.tree_map(lambda x, y: jnp.concatenate([x, y]), *starts)
+
+        def body(s, a):
+            s = jax.vmap(ours.step)(s, jnp.concatenate([a, a]))
+            return s, (s.obs, s.reward, s.done)
+
+        _, steps = jax.lax.scan(body, start, actions)
+        ps = start.pipeline_state
+        return (start.obs, ps.x.pos, ps.x.rot, ps.xd.vel, ps.xd.ang), steps, ps.qacc
+
+    reset, steps, qacc = jax.jit(roll)()
+    for x in reset:
+        np.testing.assert_array_equal(np.asarray(x[:n]), np.asarray(x[n:]))
+    for x in steps:
+        np.testing.assert_array_equal(np.asarray(x[:, :n]), np.asarray(x[:, n:]))
+    assert float(jnp.abs(qacc[:n] - qacc[n:]).max()) > 0
+    if name != "halfcheetah":  # which never terminates
+        assert float(steps[-1][:, :n].sum()) > 0  # some episodes do: done is compared where it is 1 too
