@@ -76,11 +76,10 @@ class FetchEnv(Env):
         if self._task == "push":
             block = jnp.asarray(PUSH_BLOCK) + NOISE_STD * jax.random.normal(block_key, (2,))
             qpos = qpos.at[2:4].set(block)  # the free joint's x, y; z and the quaternion from the xml
+        # No forward pass: the observation reads qpos and the mocap positions, and a push step's
+        # `mjx.step` computes everything else from them (the same trajectories, tests/test_envs.py).
+        # Renderers run `mj_forward` on the host.
         data = data.replace(qpos=qpos, mocap_pos=mocap_pos)
-        if self._task == "push":
-            # Reach has no dofs (MJX cannot run kinematics on it) and needs none: its state is the
-            # mocap positions. Renderers run `mj_forward` on the host.
-            data = mjx.forward(self._mjx_model, data)
         obs, distance = self._observe(data, goal)
         zero = jnp.zeros(())
         return State(

@@ -224,3 +224,29 @@ def test_kinematic_reset_gives_braxs_trajectories_to_the_bit(name: str):
     assert float(jnp.abs(qacc[:n] - qacc[n:]).max()) > 0
     if name != "halfcheetah":  # which never terminates
         assert float(steps[-1][:, :n].sum()) > 0  # some episodes do: done is compared where it is 1 too
+
+
+def test_push_reset_without_the_forward_pass_steps_as_with_it():
+    """fetch_push's reset leaves MuJoCo's forward pass to the first step's `mjx.step`: from the same
+    starts with the forward pass run on them, 10 steps of random actions give the same obs and reward to
+    the bit, while the starts' derived fields (body positions) differ."""
+    from mujoco import mjx
+
+    env = make_env("fetch_push").env
+    model = env.unwrapped._mjx_model
+    actions = jax.random.uniform(jax.random.PRNGKey(4), (10, 4, 2), minval=-1.0, maxval=1.0)
+
+    def body(s, a):
+        s = jax.vmap(env.step)(s, jnp.concatenate([a, a]))
+        return s, (s.obs, s.reward)
+
+    def roll():
+        start = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(3), 4))
+        forwarded = start.replace(pipeline_state=jax.vmap(lambda d: mjx.forward(model, d))(start.pipeline_state))
+        both = jax.tree_util.tree_map(lambda x, y: jnp.concatenate([x, y]), start, forwarded)
+        return jax.lax.scan(body, both, actions)[1], both.pipeline_state.xpos
+
+    steps, xpos = jax.jit(roll)()
+    for x in steps:
+        np.testing.assert_array_equal(np.asarray(x[:, :4]), np.asarray(x[:, 4:]))
+    assert float(jnp.abs(xpos[:4] - xpos[4:]).max()) > 0
