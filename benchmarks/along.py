@@ -26,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks.throughput import device_fields
+from envs.spec import BRAX_TASKS
 
 
 def trainer(env: str, algo: str, seeds: int, along: bool, settings: list[str]):
@@ -92,10 +93,15 @@ def main(argv=None) -> dict:
     p.add_argument("--set", nargs="*", default=[], help="key=value settings for both trainers")
     p.add_argument("--out")
     args = p.parse_args(argv)
+    if args.brax_reset and args.env not in BRAX_TASKS:
+        raise SystemExit(f"--brax-reset applies to the Mujoco tasks on MJX ({', '.join(BRAX_TASKS)}), not {args.env}")
     along, apart = (trainer(args.env, args.algo, args.seeds, flag, args.set) for flag in (True, False))
     if args.brax_reset:
         for t in (along, apart):
-            del t.parts.env.unwrapped.pipeline_init  # back to Brax's PipelineEnv.pipeline_init
+            env = t.parts.env.unwrapped
+            if "pipeline_init" not in vars(env):
+                raise SystemExit(f"--brax-reset applies to the MJX backend only, not {t.parts.spec.info['backend']}")
+            del env.pipeline_init  # back to Brax's PipelineEnv.pipeline_init
     if not along.evaluates_along:
         raise SystemExit(f"eval_along does not apply here: a chunk holds {along.schedule.chunk_iterations} iterations "
                          f"of {along.cfg.train_every // along.cfg.num_envs} steps per env, an episode "

@@ -21,7 +21,7 @@ read for: the positions and body velocities (kinematics, centres of mass, their 
 observation and the next step's reward use. `mjx.step` recomputes everything else from qpos and qvel
 before it integrates (and the solver's warm start is zero either way), so every observation, reward,
 termination and later state is Brax's to the bit (`tests/test_envs.py`), and the training chunk, which
-draws a reset per env per iteration, compiles about a fifth faster (`benchmarks/RESULTS.md`).
+draws a reset per env per iteration, is a 14% shorter program that compiles faster (`benchmarks/RESULTS.md`).
 
 Observation / action sizes (Brax 0.14.2, which drops the Gym v2 contact forces):
 ant 27 / 8, halfcheetah 17 / 6, hopper 11 / 3, walker2d 17 / 6.
