@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.throughput import device_fields
+from benchmarks import device_fields
 from envs.spec import BRAX_TASKS
 
 

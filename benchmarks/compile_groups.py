@@ -18,7 +18,7 @@ import subprocess
 import sys
 import time
 
-from benchmarks.throughput import device_fields
+from benchmarks import device_fields
 
 DEFAULT_ALGOS = ("arc_gail", "arc_f_max_rkl", "gail", "f_max_rkl", "naive_diff_gail", "naive_diff_f_max_rkl")
 
@@ -50,7 +50,6 @@ def measure(env: str, algos: list[str], seeds: int, settings: list[str], mode: s
 
 
 def main(argv=None) -> dict:
-
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--env", default="hopper")
     p.add_argument("--algos", nargs="+", default=list(DEFAULT_ALGOS))

@@ -41,7 +41,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks.throughput import device_fields
+from benchmarks import device_fields
 
 
 def build(env: str, algo: str, overrides: list[str]):

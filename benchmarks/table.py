@@ -19,7 +19,7 @@ import os
 import sys
 import time
 
-from benchmarks.throughput import device_fields
+from benchmarks import device_fields
 
 PAPER_ALGOS = ("arc_f_max_rkl", "f_max_rkl", "arc_gail", "gail", "naive_diff_f_max_rkl", "naive_diff_gail", "bc")
 

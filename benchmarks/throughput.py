@@ -44,6 +44,7 @@ from arc_jax.algorithms import get_algorithm
 from arc_jax.config import TrainConfig
 from arc_jax.demos import Demos
 from arc_jax.loop import Trainer
+from benchmarks import device_fields
 
 ALGOS = ("sac", "sarc", "gail", "arc_gail")
 RESULTS_DIR = os.path.join(os.path.dirname(__file__), "results")
@@ -149,12 +150,6 @@ def cpu_model() -> str:
     except OSError:
         pass
     return platform.processor() or "unknown"
-
-
-def device_fields() -> dict:
-    """The card (or CPU) and the jax version, the two fields every benchmark's JSON starts with."""
-    dev = jax.devices()[0]
-    return {"device": getattr(dev, "device_kind", dev.platform), "jax": jax.__version__}
 
 
 def device_info() -> dict:
