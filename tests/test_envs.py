@@ -187,6 +187,25 @@ def test_shipped_mujoco_demos_and_experts_load(name: str):
     assert action.shape == (spec.action_size,) and np.all(np.abs(action) <= 1.0)
 
 
+def _side_by_side(step, first, second, actions):
+    """Two batches of n starts stepped as one batch (one compiled MJX step), each with actions [T, n, a]:
+    the per-step (obs, reward, done) of both, [T, 2n, ...], the first batch's rows first."""
+    start = jax.tree_util.tree_map(lambda x, y: jnp.concatenate([x, y]), first, second)
+
+    def body(s, a):
+        s = jax.vmap(step)(s, jnp.concatenate([a, a]))
+        return s, (s.obs, s.reward, s.done)
+
+    return jax.lax.scan(body, start, actions)[1]
+
+
+def _assert_halves_equal(arrays, n: int, axis: int) -> None:
+    """Every array's first n rows along `axis` equal its next n, to the bit."""
+    for x in arrays:
+        first, second = np.split(np.asarray(x), [n], axis=axis)
+        np.testing.assert_array_equal(first, second)
+
+
 @pytest.mark.parametrize("name", BRAX_TASKS)
 def test_kinematic_reset_gives_braxs_trajectories_to_the_bit(name: str):
     """Our MJX reset (`envs.brax_tasks.kinematic_init`: kinematics and body velocities only) against
@@ -205,23 +224,17 @@ def test_kinematic_reset_gives_braxs_trajectories_to_the_bit(name: str):
     actions = jax.random.uniform(jax.random.PRNGKey(4), (20, n, ours.action_size), minval=-1.0, maxval=1.0)
 
     def roll():
-        starts = [jax.vmap(env.reset)(keys) for env in (ours, braxs)]
-        start = jax.tree_util.tree_map(lambda x, y: jnp.concatenate([x, y]), *starts)
-
-        def body(s, a):
-            s = jax.vmap(ours.step)(s, jnp.concatenate([a, a]))
-            return s, (s.obs, s.reward, s.done)
-
-        _, steps = jax.lax.scan(body, start, actions)
-        ps = start.pipeline_state
-        return (start.obs, ps.x.pos, ps.x.rot, ps.xd.vel, ps.xd.ang), steps, ps.qacc
+        first, second = (jax.vmap(env.reset)(keys) for env in (ours, braxs))
+        steps = _side_by_side(ours.step, first, second, actions)
+        reset = [(s.obs, s.pipeline_state.x.pos, s.pipeline_state.x.rot, s.pipeline_state.xd.vel,
+                  s.pipeline_state.xd.ang) for s in (first, second)]
+        qacc = first.pipeline_state.qacc - second.pipeline_state.qacc
+        return [jnp.concatenate(pair) for pair in zip(*reset, strict=True)], steps, qacc
 
     reset, steps, qacc = jax.jit(roll)()
-    for x in reset:
-        np.testing.assert_array_equal(np.asarray(x[:n]), np.asarray(x[n:]))
-    for x in steps:
-        np.testing.assert_array_equal(np.asarray(x[:, :n]), np.asarray(x[:, n:]))
-    assert float(jnp.abs(qacc[:n] - qacc[n:]).max()) > 0
+    _assert_halves_equal(reset, n, axis=0)
+    _assert_halves_equal(steps, n, axis=1)
+    assert float(jnp.abs(qacc).max()) > 0
     if name != "halfcheetah":  # which never terminates
         assert float(steps[-1][:, :n].sum()) > 0  # some episodes do: done is compared where it is 1 too
 
@@ -236,17 +249,12 @@ def test_push_reset_without_the_forward_pass_steps_as_with_it():
     model = env.unwrapped._mjx_model
     actions = jax.random.uniform(jax.random.PRNGKey(4), (10, 4, 2), minval=-1.0, maxval=1.0)
 
-    def body(s, a):
-        s = jax.vmap(env.step)(s, jnp.concatenate([a, a]))
-        return s, (s.obs, s.reward)
-
     def roll():
         start = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(3), 4))
         forwarded = start.replace(pipeline_state=jax.vmap(lambda d: mjx.forward(model, d))(start.pipeline_state))
-        both = jax.tree_util.tree_map(lambda x, y: jnp.concatenate([x, y]), start, forwarded)
-        return jax.lax.scan(body, both, actions)[1], both.pipeline_state.xpos
+        xpos = start.pipeline_state.xpos - forwarded.pipeline_state.xpos
+        return _side_by_side(env.step, start, forwarded, actions), xpos
 
     steps, xpos = jax.jit(roll)()
-    for x in steps:
-        np.testing.assert_array_equal(np.asarray(x[:, :4]), np.asarray(x[:, 4:]))
-    assert float(jnp.abs(xpos[:4] - xpos[4:]).max()) > 0
+    _assert_halves_equal(steps, 4, axis=1)
+    assert float(jnp.abs(xpos).max()) > 0
