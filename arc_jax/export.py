@@ -12,12 +12,15 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
-from arc_jax.bridge.policy import write_policy_file
+from arc_jax.bridge.policy import read_policy_file, write_policy_file
+from arc_jax.networks import activation
 from arc_jax.runs import RESULTS_FILE
 
 
@@ -72,6 +75,27 @@ def export_actor(
         "normalisation": "(obs - obs_mean) / obs_std",
     }
     return write_policy_file(path, meta, arrays)
+
+
+def jax_policy(path: str) -> tuple[Callable[[jax.Array], jax.Array], dict[str, Any]]:
+    """An exported policy file as a JAX function obs [..., o] -> action [..., a] (the bridge's formula,
+    `arc_jax.bridge.policy`), and the file's metadata."""
+    meta, arrays = read_policy_file(path)
+    n = len(meta["sizes"]) - 1
+    kernels = [jnp.asarray(arrays[f"kernel_{i}"]) for i in range(n)]
+    biases = [jnp.asarray(arrays[f"bias_{i}"]) for i in range(n)]
+    mean, std = jnp.asarray(arrays["obs_mean"]), jnp.asarray(arrays["obs_std"])
+    low, high = np.asarray(meta["action_low"], np.float32), np.asarray(meta["action_high"], np.float32)
+    centre, half = jnp.asarray((high + low) / 2), jnp.asarray((high - low) / 2)
+    act = activation(meta["activation"])
+
+    def policy(obs: jax.Array) -> jax.Array:
+        h = (obs - mean) / std
+        for kernel, bias in zip(kernels[:-1], biases[:-1], strict=True):
+            h = act(h @ kernel + bias)
+        return centre + half * jnp.tanh(h @ kernels[-1] + biases[-1])
+
+    return policy, meta
 
 
 def _latest_per_seed(values: Any, n_seeds: int) -> list[float] | None:
@@ -153,9 +177,18 @@ def export_run(run_dir: str, out: str, seed_index: int | None = None, step: int 
     )
 
 
-# ONNX operators for our activations, with flax's defaults (elu alpha 1, leaky_relu slope 0.01).
+# ONNX operators for our activations, with flax's defaults (elu alpha 1, leaky_relu slope 0.01);
+# swish, which opset 17 lacks, is x * Sigmoid(x).
 ONNX_ACTIVATIONS = {"relu": ("Relu", {}), "tanh": ("Tanh", {}), "elu": ("Elu", {"alpha": 1.0}),
-                    "leaky_relu": ("LeakyRelu", {"alpha": 0.01})}
+                    "leaky_relu": ("LeakyRelu", {"alpha": 0.01}), "swish": ("Sigmoid", {})}
+
+
+def _onnx_activation(helper, name: str, x: str, out: str) -> list:
+    """The ONNX nodes computing activation `name` of tensor `x` into `out`."""
+    op, attrs = ONNX_ACTIVATIONS[name]
+    if name != "swish":
+        return [helper.make_node(op, [x], [out], **attrs)]
+    return [helper.make_node(op, [x], [f"{x}_gate"]), helper.make_node("Mul", [x, f"{x}_gate"], [out])]
 
 
 def to_onnx(policy_file: str, out: str, opset: int = 17) -> None:
@@ -169,8 +202,6 @@ def to_onnx(policy_file: str, out: str, opset: int = 17) -> None:
     import onnx
     from onnx import TensorProto, helper, numpy_helper
 
-    from arc_jax.bridge.policy import read_policy_file
-
     meta, arrays = read_policy_file(policy_file)
     sizes, n = meta["sizes"], len(meta["sizes"]) - 1
     low, high = np.asarray(meta["action_low"], np.float32), np.asarray(meta["action_high"], np.float32)
@@ -178,15 +209,15 @@ def to_onnx(policy_file: str, out: str, opset: int = 17) -> None:
               "centre": (high + low) / 2, "half_range": (high - low) / 2}
     consts.update({f"kernel_{i}": arrays[f"kernel_{i}"] for i in range(n)})
     consts.update({f"bias_{i}": arrays[f"bias_{i}"] for i in range(n)})
-    op, attrs = ONNX_ACTIVATIONS[meta["activation"]]
     nodes = [helper.make_node("Sub", ["obs", "obs_mean"], ["centred"]),
              helper.make_node("Div", ["centred", "obs_std"], ["h0"])]
     for i in range(n):  # MatMul + Add rather than Gemm: any leading batch shape, as in numpy
         nodes.append(helper.make_node("MatMul", [f"h{i}", f"kernel_{i}"], [f"z{i}"]))
         nodes.append(helper.make_node("Add", [f"z{i}", f"bias_{i}"], [f"pre{i}"]))
-        last = i == n - 1
-        nodes.append(helper.make_node("Tanh" if last else op, [f"pre{i}"], ["squashed" if last else f"h{i + 1}"],
-                                      **({} if last else attrs)))
+        if i == n - 1:
+            nodes.append(helper.make_node("Tanh", [f"pre{i}"], ["squashed"]))
+        else:
+            nodes += _onnx_activation(helper, meta["activation"], f"pre{i}", f"h{i + 1}")
     nodes += [helper.make_node("Mul", ["squashed", "half_range"], ["scaled"]),
               helper.make_node("Add", ["scaled", "centre"], ["action"])]
     graph = helper.make_graph(

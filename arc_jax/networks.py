@@ -17,6 +17,7 @@ ACTIVATIONS: dict[str, Callable[[jax.Array], jax.Array]] = {
     "tanh": nn.tanh,
     "elu": nn.elu,
     "leaky_relu": nn.leaky_relu,
+    "swish": nn.swish,  # x * sigmoid(x): Brax's PPO networks (experiments.ppo_expert)
 }
 
 

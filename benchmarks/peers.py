@@ -44,7 +44,6 @@ import traceback
 from collections.abc import Sequence
 
 import jax
-import numpy as np
 
 from benchmarks.plot import solver_text
 from benchmarks.throughput import (
@@ -56,34 +55,12 @@ from benchmarks.throughput import (
     print_table,
     write_json,
 )
-from envs.brax_tasks import brax_physics, check_physics, make_brax_env, physics_of
+from envs.brax_tasks import brax_physics, check_physics, install_device_put_replicated, make_brax_env, physics_of
 
 LR = 3e-4
 HIDDEN = (256, 256)
 PEERS = ("ours", "brax", "rejax")
 PHYSICS = ("brax", "env")  # --physics: Brax's own solver options, or the env file's
-
-
-def install_device_put_replicated_shim() -> bool:
-    """Give jax back `device_put_replicated` for Brax's trainers (jax >= 0.10 removed it); True when the
-    function jax has now is this replacement."""
-    if hasattr(jax, "device_put_replicated"):
-        return getattr(jax.device_put_replicated, "is_peers_shim", False)
-
-    def device_put_replicated(x, devices):
-        devices = list(devices)
-        mesh = jax.sharding.Mesh(np.array(devices), ("r",))
-        sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("r"))
-
-        def put(a):
-            a = np.asarray(a)
-            return jax.device_put(np.broadcast_to(a[None], (len(devices),) + a.shape), sharding)
-
-        return jax.tree_util.tree_map(put, x)
-
-    device_put_replicated.is_peers_shim = True
-    jax.device_put_replicated = device_put_replicated
-    return True
 
 
 # -- physics -------------------------------------------------------------------------------------
@@ -136,7 +113,7 @@ def bench_brax(env_name: str, backend: str, physics: Physics, num_envs: int, upd
                repeats: int, replay_size: int, prefill: int) -> dict:
     import brax.envs
 
-    shim = install_device_put_replicated_shim()
+    shim = install_device_put_replicated()
     from brax.training.agents.sac import networks as sac_networks
     from brax.training.agents.sac import train as sac_train
 

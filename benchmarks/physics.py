@@ -44,7 +44,7 @@ import jax.numpy as jnp
 import numpy as np
 import yaml
 
-from arc_jax.bridge.policy import read_policy_file
+from arc_jax.export import jax_policy
 from envs.brax_tasks import make_brax_env, physics_of
 from envs.registry import BRAX_TASKS
 
@@ -71,28 +71,6 @@ def setting_physics(name: str, setting: str) -> dict | None:
     return env_file_physics(name) if setting == "env" else FIXED[setting]
 
 
-def jax_actor(path: str):
-    """The exported deterministic actor (arc_jax.bridge.policy's formula) as a JAX function obs [..., o] -> [..., a]."""
-    meta, arrays = read_policy_file(path)
-    n = len(meta["sizes"]) - 1
-    kernels = [jnp.asarray(arrays[f"kernel_{i}"]) for i in range(n)]
-    biases = [jnp.asarray(arrays[f"bias_{i}"]) for i in range(n)]
-    mean, std = jnp.asarray(arrays["obs_mean"]), jnp.asarray(arrays["obs_std"])
-    low, high = np.asarray(meta["action_low"], np.float32), np.asarray(meta["action_high"], np.float32)
-    centre, half = jnp.asarray((high + low) / 2), jnp.asarray((high - low) / 2)
-    # the bridge's ACTIVATIONS, in JAX
-    act = {"relu": jax.nn.relu, "tanh": jnp.tanh, "elu": jax.nn.elu,
-           "leaky_relu": lambda x: jax.nn.leaky_relu(x, 0.01)}[meta["activation"]]
-
-    def policy(obs):
-        h = (obs - mean) / std
-        for kernel, bias in zip(kernels[:-1], biases[:-1], strict=True):
-            h = act(h @ kernel + bias)
-        return centre + half * jnp.tanh(h @ kernels[-1] + biases[-1])
-
-    return policy, meta
-
-
 def expert_rollout(env, policy, key, episodes: int, length: int, keep: int):
     """`episodes` episodes of `policy` from reset keys split from `key`, up to `length` steps.
     Returns returns [E], lengths [E] (steps before termination, at most `length`), obs [keep, E, o]
@@ -116,7 +94,7 @@ def expert_rollout(env, policy, key, episodes: int, length: int, keep: int):
 
 def fidelity(name: str, physics: dict | None, args) -> dict:
     env = make_brax_env(name, "mjx", physics)
-    policy, meta = jax_actor(os.path.join(EXPERT_DIR, f"{name}.npz"))
+    policy, meta = jax_policy(os.path.join(EXPERT_DIR, f"{name}.npz"))
     fn = jax.jit(lambda k: expert_rollout(env, policy, k, args.episodes, args.episode_length, args.compare_steps))
     t0 = time.time()
     returns, lengths, obs, alive = jax.device_get(fn(jax.random.PRNGKey(args.seed)))

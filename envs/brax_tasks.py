@@ -34,6 +34,7 @@ from collections.abc import Mapping
 import brax.envs
 import jax
 import jax.numpy as jnp
+import numpy as np
 from brax.base import Motion, Transform
 from brax.envs.base import Env, State, Wrapper
 from brax.mjx import pipeline as mjx_pipeline
@@ -121,6 +122,29 @@ def _set_physics(env: Env, physics: dict) -> None:
             changes[f"opt.{key}"] = SOLVERS[value] if key == "solver" else int(value)
     if changes:
         pipeline_env.sys = pipeline_env.sys.tree_replace(changes)
+
+
+def install_device_put_replicated() -> bool:
+    """Give jax back `device_put_replicated` for Brax's trainers (brax 0.14.2's ppo and sac call it;
+    jax 0.10 removed it): one copy of `x` per device, sharded along a new leading axis. True when the
+    function jax has now is this replacement."""
+    if hasattr(jax, "device_put_replicated"):
+        return getattr(jax.device_put_replicated, "is_arc_jax_shim", False)
+
+    def device_put_replicated(x, devices):
+        devices = list(devices)
+        mesh = jax.sharding.Mesh(np.array(devices), ("r",))
+        sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("r"))
+
+        def put(a):
+            a = np.asarray(a)
+            return jax.device_put(np.broadcast_to(a[None], (len(devices),) + a.shape), sharding)
+
+        return jax.tree_util.tree_map(put, x)
+
+    device_put_replicated.is_arc_jax_shim = True
+    jax.device_put_replicated = device_put_replicated
+    return True
 
 
 def make_brax_env(name: str, backend: str = "mjx", physics: Mapping | None = None) -> Env:

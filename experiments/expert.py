@@ -5,14 +5,16 @@ deterministic) out for `episodes` episodes of the env's horizon, jitted and vmap
 with `arc_jax.demos.save_demos` (default `envs/demos/<env>.npz`). driving1d ends at the goal
 (done = 1): `lengths` counts the steps up to and including it; later steps are padding.
 Mujoco tasks: experts are SAC policies trained on the true reward (`experiments.mujoco_expert`):
-`python -m experiments.expert env=hopper [total_steps=N] [episodes=16] [key=value ...]`.
-An expert from a SAC run that already trained (its latest checkpoint, or `step=`; e.g. a run whose
-process was stopped, or a better evaluation than the last):
+`python -m experiments.expert env=hopper [total_steps=N] [episodes=16] [key=value ...]`; or, with
+`trainer=ppo`, Brax's PPO (`experiments.ppo_expert`; the ant's, where our SAC stands still).
+An expert from a run that already trained (a SAC run's latest checkpoint, or `step=`; e.g. a run whose
+process was stopped, or a better evaluation than the last; a PPO run's newest saved networks):
 `python -m experiments.expert from_run=runs/expert-hopper [step=N] [episodes=16] [out=PATH] [policy_out=PATH]`.
 """
 
 from __future__ import annotations
 
+import os
 import sys
 
 import jax
@@ -25,6 +27,9 @@ from arc_jax.evaluate import record
 from envs.registry import make_env
 from envs.spec import BRAX_TASKS, EnvSpec
 
+# How a Mujoco expert is trained: our SAC (the paper's; experiments.mujoco_expert) or Brax's PPO
+# (experiments.ppo_expert, for the ant, where our SAC stands still).
+TRAINERS = ("sac", "ppo")
 CONTROLLERS = {
     "fetch_reach": "envs.fetch.reach_expert",
     "fetch_push": "envs.fetch.push_expert",
@@ -49,27 +54,44 @@ def main(argv: list[str]) -> None:
     env = given.get("env")
     if given.get("from_run") is not None:
         from experiments.mujoco_expert import export_expert
+        from experiments.ppo_expert import RUN_FILE as PPO_RUN_FILE
+        from experiments.ppo_expert import export_ppo_expert
 
         unknown = sorted(set(given) - {"from_run", "step", "episodes", "out", "policy_out"})
         if unknown:
             raise SystemExit(f"from_run= takes step, episodes, out, policy_out; not {unknown}")
         step = given.get("step")
+        ppo_run = os.path.exists(os.path.join(given["from_run"], PPO_RUN_FILE))
+        if ppo_run and step is not None:
+            raise SystemExit("experiments.expert: a PPO run exports its newest saved networks; step= is for SAC runs")
         try:
-            export_expert(given["from_run"], None if step is None else int(step), int(given.get("episodes", 16)),
-                          given.get("out"), given.get("policy_out"))
+            if ppo_run:
+                export_ppo_expert(given["from_run"], int(given.get("episodes", 16)), given.get("out"),
+                                  given.get("policy_out"))
+            else:
+                export_expert(given["from_run"], None if step is None else int(step), int(given.get("episodes", 16)),
+                              given.get("out"), given.get("policy_out"))
         except (ValueError, FileNotFoundError, CheckpointError) as e:
             raise SystemExit(f"experiments.expert: {e}") from None
         return
     if env is None:
         raise SystemExit("usage: python -m experiments.expert env=<name> [episodes=N] [seed=0] [out=PATH] [key=value]")
+    trainer = given.get("trainer", "sac")
+    if trainer not in TRAINERS:
+        raise SystemExit(f"experiments.expert: unknown trainer '{trainer}'; valid: {', '.join(TRAINERS)}")
     if env in BRAX_TASKS:
-        # A SAC expert trained on the true reward; other key=value pairs are training settings.
-        from experiments.mujoco_expert import train_mujoco_expert
-
-        settings = {k: v for k, v in given.items() if k not in ("env", "episodes", "out", "policy_out")}
-        train_mujoco_expert(env, settings, episodes=int(given.get("episodes", 16)), demo_out=given.get("out"),
-                            policy_out=given.get("policy_out"))
+        # An expert trained on the true reward; other key=value pairs are training settings.
+        settings = {k: v for k, v in given.items() if k not in ("env", "trainer", "episodes", "out", "policy_out")}
+        if trainer == "ppo":
+            from experiments.ppo_expert import train_ppo_expert as train_expert
+        else:
+            from experiments.mujoco_expert import train_mujoco_expert as train_expert
+        train_expert(env, settings, episodes=int(given.get("episodes", 16)), demo_out=given.get("out"),
+                     policy_out=given.get("policy_out"))
         return
+    if "trainer" in given:
+        raise SystemExit(f"experiments.expert: trainer= is for the Mujoco tasks ({', '.join(BRAX_TASKS)}); "
+                         f"{env}'s expert is its hand-coded controller")
     cfg = OmegaConf.merge(OmegaConf.create({"env": None, "episodes": 64, "seed": 0, "out": None}), given)
     spec = make_env(cfg.env)
     data = rollout_expert(spec, jax.random.PRNGKey(int(cfg.seed)), int(cfg.episodes))

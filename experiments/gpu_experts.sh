@@ -11,6 +11,9 @@
 # A task whose run folder is already there (an earlier call on the same warm machine, stopped by its
 # budget) is resumed from its last checkpoint (resume=true) and exported again.
 # EXPERT_ARGS adds training settings (key=value, e.g. "num_envs=128 train_every=128 loops=128").
+# TRAINER=ppo trains with Brax's PPO instead (experiments/ppo_expert.py; TOTAL_STEPS default 50M, its
+# evaluations every 2.5M; SEEDS and EVAL_EVERY do not apply):
+#   run(command="TRAINER=ppo TASKS=ant BUDGET_S=480 bash experiments/gpu_experts.sh", carry=[".whl"], timeout_s=600)
 # Outputs under $OUT: experts.tar (envs/demos/<task>.npz, envs/experts/<task>.npz, the runs'
 # results.json and metrics.jsonl) and experts_log.txt.
 set -u
@@ -27,7 +30,13 @@ fi
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee -a "$OUT/experts_log.txt"
 for task in $TASKS; do
   resume=""
-  [ -f "/tmp/exp/runs/expert-$task/run.json" ] && resume="resume=true"
+  [ -f "/tmp/exp/runs/expert-$task/run.json" ] || [ -f "/tmp/exp/runs/expert-$task/ppo_run.json" ] && resume="resume=true"
+  if [ "${TRAINER:-sac}" = ppo ]; then  # Brax's PPO (experiments/ppo_expert.py), one seed, its own schedule
+    python3 -m experiments.expert env="$task" trainer=ppo total_steps="${TOTAL_STEPS:-50000000}" \
+      time_budget_s="$BUDGET" run_dir="/tmp/exp/runs/expert-$task" out="/tmp/exp/envs/demos/$task.npz" \
+      policy_out="/tmp/exp/envs/experts/$task.npz" ${EXPERT_ARGS:-} $resume >> "/tmp/exp/$task.log" 2>&1
+    continue
+  fi
   python3 -m experiments.expert env="$task" seeds="${SEEDS:-4}" total_steps="${TOTAL_STEPS:-5000000}" \
     time_budget_s="$BUDGET" eval_every="${EVAL_EVERY:-50000}" progress=false tensorboard=false \
     run_dir="/tmp/exp/runs/expert-$task" out="/tmp/exp/envs/demos/$task.npz" \

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -223,6 +224,20 @@ def test_expert_from_a_sac_runs_checkpoint(tmp_path, capsys):
         expert_cli.main([f"from_run={run_dir}", "step=12345"])
     with pytest.raises(SystemExit, match="takes step, episodes, out, policy_out"):
         expert_cli.main([f"from_run={run_dir}", "total_steps=5"])
+
+
+def test_expert_trainer_settings_are_checked_before_anything_runs(tmp_path):
+    from experiments import expert as expert_cli
+
+    for argv, words in (
+        (["env=ant", "trainer=ddpg"], "unknown trainer 'ddpg'; valid: sac, ppo"),
+        (["env=fetch_reach", "trainer=ppo"], "trainer= is for the Mujoco tasks"),
+        (["env=ant", "trainer=ppo", "learning_rat=0.1"], "unknown settings ['learning_rat']; valid: total_steps,"),
+        (["env=ant", "trainer=ppo", "resume=true", f"run_dir={tmp_path / 'none'}"], "holds no saved networks"),
+    ):
+        with pytest.raises(SystemExit, match=re.escape(words)):
+            expert_cli.main(argv)
+    assert not (tmp_path / "none").exists()
 
 
 def test_nan_stops_the_run_naming_seed_and_step_and_keeps_the_checkpoint(tmp_path, capsys, monkeypatch):

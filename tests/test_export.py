@@ -105,6 +105,38 @@ def test_onnx_model_matches_numpy(tmp_path, act: str) -> None:
     assert got.shape == (1000, ACT) and err < 1e-5
 
 
+def test_a_brax_ppo_policy_exports_as_its_deterministic_actions(tmp_path) -> None:
+    """experiments.ppo_expert's conversion: Brax's PPO policy (its normaliser, swish MLP, tanh of the
+    location half of the last layer) and the exported file act alike, in numpy and in JAX."""
+    from brax.training.agents.ppo import networks as ppo_networks_lib
+
+    from arc_jax.export import jax_policy
+    from experiments.ppo_expert import ACTIVATION, policy_layers, ppo_networks
+
+    networks = ppo_networks(OBS, ACT)
+    policy_params = networks.policy_network.init(jax.random.PRNGKey(0))
+    rng = np.random.default_rng(4)
+    # Weights 1.5x Brax's initial scale and random biases, so actions spread; a normaliser far from (0, 1).
+    policy_params = jax.tree_util.tree_map(
+        lambda x: 1.5 * x if x.ndim == 2 else rng.normal(0.0, 0.5, x.shape).astype(np.float32), policy_params)
+    from brax.training.acme import running_statistics, specs
+
+    mean, std = rng.normal(0.0, 2.0, OBS).astype(np.float32), rng.uniform(0.3, 3.0, OBS).astype(np.float32)
+    normaliser = running_statistics.init_state(specs.Array((OBS,), jnp.float32)).replace(
+        mean=jnp.asarray(mean), std=jnp.asarray(std))
+    params = (normaliser, policy_params, networks.value_network.init(jax.random.PRNGKey(1)))
+    brax_policy = ppo_networks_lib.make_inference_fn(networks)(params, deterministic=True)
+
+    obs = (mean + 2.0 * std * rng.normal(size=(500, OBS))).astype(np.float32)
+    expected = np.asarray(brax_policy(jnp.asarray(obs), jax.random.PRNGKey(2))[0])
+    path = str(tmp_path / "ppo.npz")
+    export_actor(path, *policy_layers(params, ACT), activation=ACTIVATION, env="test", algo="ppo", episode_length=20)
+    got_numpy = load_policy(path)(obs)
+    got_jax = np.asarray(jax_policy(path)[0](obs))
+    assert np.max(np.abs(got_numpy - expected)) < 1e-5 and np.max(np.abs(got_jax - expected)) < 1e-5
+    assert np.std(expected) > 0.2  # not vacuous: the actions spread over the range
+
+
 # ----------------------------------------------------------------------------- no JAX in the bridge
 
 

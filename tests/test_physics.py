@@ -16,8 +16,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from arc_jax.export import jax_policy
 from arc_jax.runs import build_trainer, prepare
-from benchmarks.physics import EXPERT_DIR, env_file_physics, jax_actor
+from benchmarks.physics import EXPERT_DIR, env_file_physics
 from envs.brax_tasks import brax_physics, physics_of
 from envs.registry import BRAX_TASKS, make_env
 from experiments import run as run_cli
@@ -88,7 +89,7 @@ def test_resume_keeps_the_runs_physics(tmp_path):
 def _expert_trajectory(physics: dict | None) -> np.ndarray:
     """The shipped hopper expert's observations [STEPS, 11] from one fixed start."""
     env = make_env("hopper", physics=physics).env
-    policy, _ = jax_actor(os.path.join(EXPERT_DIR, "hopper.npz"))
+    policy, _ = jax_policy(os.path.join(EXPERT_DIR, "hopper.npz"))
 
     def run(key):
         def step(state, _):
