@@ -103,12 +103,7 @@ def export_expert(
         policy = lambda obs, k: trainer.agent.act(actor, (obs - mean) / std, k)
     else:
         policy = lambda obs, k: det_policy((actor, mean, std))(obs)
-    demos = jax.device_get(jax.jit(lambda k: record(trainer.env, policy, k, episodes, T))(jax.random.PRNGKey(7)))
-    # Highest true return first: the imitation runs take the file's first `expert_episodes` (1 on the
-    # Mujoco tasks), and a stochastic expert that stands on most episodes may still fall on the first
-    # one recorded.
-    order = np.argsort(-np.asarray(demos["returns"]), kind="stable")
-    demos = {k: np.asarray(v)[order] for k, v in demos.items()}
+    demos = record_best_first(trainer.env, policy, episodes, T)
     history = loaded.meta["history"]
     env_steps = history[-1]["env_steps"] if history else 0
     device = _device_of(run_dir)
@@ -158,6 +153,16 @@ def export_expert(
         f"{env_steps} env steps, {summary['wall_clock_s']:.0f} s of training on {device}"
     )
     return summary
+
+
+def record_best_first(env, policy, episodes: int, episode_length: int) -> dict[str, np.ndarray]:
+    """`episodes` demonstrations of policy (obs, key) -> action (`arc_jax.evaluate.record`, key 7),
+    highest true return first: the imitation runs take the file's first `expert_episodes` (1 on the
+    Mujoco tasks), and a stochastic expert that stands on most episodes may still fall on the first one
+    recorded."""
+    demos = jax.device_get(jax.jit(lambda k: record(env, policy, k, episodes, episode_length))(jax.random.PRNGKey(7)))
+    order = np.argsort(-np.asarray(demos["returns"]), kind="stable")
+    return {k: np.asarray(v)[order] for k, v in demos.items()}
 
 
 def _device_of(run_dir: str) -> str:

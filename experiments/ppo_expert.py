@@ -35,11 +35,11 @@ import jax
 import numpy as np
 
 from arc_jax.demos import save_demos
-from arc_jax.evaluate import record, rollout
+from arc_jax.evaluate import rollout
 from arc_jax.export import export_actor, jax_policy
 from envs.spec import DEMO_DIR
+from experiments.mujoco_expert import EXPERT_DIR, record_best_first
 
-EXPERT_DIR = os.path.join(os.path.dirname(DEMO_DIR), "experts")
 RUN_FILE, METRICS_FILE, RESULTS_FILE = "ppo_run.json", "metrics.jsonl", "results.json"
 # Brax's training colab's ant settings (brax/training/agents/ppo), 4 evaluations' worth of steps apart.
 PPO_SCHEDULE = {
@@ -224,10 +224,7 @@ def export_ppo_expert(run_dir: str, episodes: int = 16, demo_out: str | None = N
     det_policy = lambda obs: brax_policy(obs, jax.random.PRNGKey(0))[0]
     T = spec.episode_length
     score = np.asarray(jax.jit(lambda k: rollout(spec.env, det_policy, k, 20, T)["returns"])(jax.random.PRNGKey(2024)))
-    demos = jax.device_get(jax.jit(lambda k: record(spec.env, lambda obs, _k: det_policy(obs), k, episodes, T))(
-        jax.random.PRNGKey(7)))
-    order = np.argsort(-np.asarray(demos["returns"]), kind="stable")
-    demos = {k: np.asarray(v)[order] for k, v in demos.items()}
+    demos = record_best_first(spec.env, lambda obs, _key: det_policy(obs), episodes, T)
 
     from experiments.run import device_description
 

@@ -137,6 +137,22 @@ def test_a_brax_ppo_policy_exports_as_its_deterministic_actions(tmp_path) -> Non
     assert np.std(expected) > 0.2  # not vacuous: the actions spread over the range
 
 
+def test_ppo_expert_networks_keep_two_and_a_damaged_one_falls_back(tmp_path, capsys) -> None:
+    from experiments.ppo_expert import latest_params, save_params
+
+    for steps in (100, 200, 300):
+        save_params(str(tmp_path), steps, {"w": np.full(3, steps, np.float32)})
+    assert sorted(os.listdir(tmp_path)) == ["params_200.pkl", "params_300.pkl"]
+    steps, params = latest_params(str(tmp_path))
+    assert steps == 300 and params["w"][0] == 300
+    with open(tmp_path / "params_300.pkl", "r+b") as f:  # cut short, as by a full disk
+        f.truncate(10)
+    steps, params = latest_params(str(tmp_path))
+    assert steps == 200 and params["w"][0] == 200 and "params_300.pkl does not load" in capsys.readouterr().out
+    (tmp_path / "params_200.pkl").write_bytes(b"")
+    assert latest_params(str(tmp_path)) is None
+
+
 # ----------------------------------------------------------------------------- no JAX in the bridge
 
 
