@@ -117,6 +117,7 @@ def train_ppo_expert(
     resume = bool(overrides.pop("resume", False))
     budget = overrides.pop("time_budget_s", None)
     settings = {**PPO_SCHEDULE, **overrides}
+    check_settings(settings, budget)
     spec = _env_spec(env)
     saved = latest_params(run_dir) if resume else None
     if resume and saved is None:
@@ -166,6 +167,22 @@ def train_ppo_expert(
         except _BudgetReached:
             print(f"time budget of {budget} s reached; resume with resume=true run_dir={run_dir}")
     return export_ppo_expert(run_dir, episodes, demo_out, policy_out)
+
+
+def check_settings(settings: dict, budget) -> None:
+    """One line (SystemExit) for a setting Brax's trainer would fail on later, or with a traceback."""
+    for key, default in PPO_SCHEDULE.items():
+        value = settings[key]
+        wanted = int if isinstance(default, int) else (int, float)
+        if isinstance(value, bool) or not isinstance(value, wanted) or value < 0 or (key != "seed" and value == 0):
+            kind = "an integer" if wanted is int else "a number"
+            raise SystemExit(f"experiments.expert trainer=ppo: {key} must be {kind} > 0, got {value!r}")
+    if (settings["batch_size"] * settings["num_minibatches"]) % settings["num_envs"]:
+        raise SystemExit("experiments.expert trainer=ppo: batch_size x num_minibatches must be a multiple of num_envs "
+                         f"(Brax's PPO), got {settings['batch_size']} x {settings['num_minibatches']} and "
+                         f"{settings['num_envs']}")
+    if budget is not None and (isinstance(budget, bool) or not isinstance(budget, (int, float)) or budget <= 0):
+        raise SystemExit(f"experiments.expert trainer=ppo: time_budget_s must be seconds > 0, got {budget!r}")
 
 
 def save_params(run_dir: str, env_steps: int, params) -> None:

@@ -234,6 +234,9 @@ def test_expert_trainer_settings_are_checked_before_anything_runs(tmp_path):
         (["env=fetch_reach", "trainer=ppo"], "trainer= is for the Mujoco tasks"),
         (["env=ant", "trainer=ppo", "learning_rat=0.1"], "unknown settings ['learning_rat']; valid: total_steps,"),
         (["env=ant", "trainer=ppo", "resume=true", f"run_dir={tmp_path / 'none'}"], "holds no saved networks"),
+        (["env=ant", "trainer=ppo", "num_envs=100"], "batch_size x num_minibatches must be a multiple of num_envs"),
+        (["env=ant", "trainer=ppo", "total_steps=1e6"], "total_steps must be an integer > 0, got 1000000.0"),
+        (["env=ant", "trainer=ppo", "time_budget_s=soon"], "time_budget_s must be seconds > 0"),
     ):
         with pytest.raises(SystemExit, match=re.escape(words)):
             expert_cli.main(argv)
