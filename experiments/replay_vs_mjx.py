@@ -23,24 +23,9 @@ import numpy as np
 from arc_jax.bridge import load_policy
 from arc_jax.bridge.mujoco_sim import TASKS, MujocoTask
 from arc_jax.evaluate import rollout
+from arc_jax.export import jax_policy
 from envs.brax_tasks import make_brax_env
 from experiments.replay_mujoco import UsageError, env_physics
-
-
-def jax_policy(path: str):
-    p = load_policy(path)
-    if p.meta["activation"] != "relu":
-        raise UsageError(f"this comparison writes the relu actor only; {path} uses {p.meta['activation']}")
-    kernels, biases = [jnp.asarray(k) for k in p.kernels], [jnp.asarray(b) for b in p.biases]
-    mean, std = jnp.asarray(p.obs_mean), jnp.asarray(p.obs_std)
-
-    def policy(obs):
-        h = (obs - mean) / std
-        for k, b in zip(kernels[:-1], biases[:-1], strict=True):
-            h = jax.nn.relu(h @ k + b)
-        return jnp.tanh(h @ kernels[-1] + biases[-1])
-
-    return p, policy
 
 
 def main(argv: list[str]) -> int:
@@ -54,7 +39,8 @@ def main(argv: list[str]) -> int:
         if args["env"] not in TASKS:
             raise UsageError(f"env must be one of {', '.join(TASKS)}, got {args['env']!r}")
         name, n = args["env"], args["episodes"]
-        numpy_policy, policy = jax_policy(args["policy"] or f"envs/experts/{name}.npz")
+        path = args["policy"] or f"envs/experts/{name}.npz"
+        numpy_policy, (policy, _) = load_policy(path), jax_policy(path)
     except (UsageError, ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
