@@ -174,17 +174,22 @@ def test_shipped_demos_load(name: str):
 
 @pytest.mark.parametrize("name", ["hopper", "walker2d", "halfcheetah", "ant"])
 def test_shipped_mujoco_demos_and_experts_load(name: str):
-    """The SAC experts' demos fit their env and say where they came from; the policy file loads."""
+    """The experts' demos fit their env and say where they came from (SAC, ours; the ant's, Brax's PPO);
+    the policy file loads, and where the demos are its deterministic rollouts it took their actions."""
     from arc_jax.bridge import load_policy
 
     spec = make_env(name)
     demos = load_demos(spec.demo_path, spec.obs_size, spec.action_size, env=name)
     assert demos.num_episodes >= 16 and demos.obs.shape[1] == 1000
-    assert "SAC expert" in demos.metadata["source"]
+    source = demos.metadata["source"]
+    assert source.startswith("PPO expert" if name == "ant" else "SAC expert"), source
     assert np.isfinite(demos.metadata["expert_deterministic_return_mean"])
     policy = load_policy(os.path.join(os.path.dirname(spec.demo_path), "..", "experts", f"{name}.npz"))
     action = policy(demos.obs[0, 0])
     assert action.shape == (spec.action_size,) and np.all(np.abs(action) <= 1.0)
+    if "deterministic policy rollouts" in source:
+        steps = demos.lengths[0]
+        np.testing.assert_allclose(policy(demos.obs[0, :steps]), demos.actions[0, :steps], atol=1e-5)
 
 
 def _side_by_side(step, first, second, actions):
