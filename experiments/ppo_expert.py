@@ -6,11 +6,11 @@
 
 Ours, where the paper's experts are SAC: on Brax's ant our SAC settles on standing still (only the
 feet collide with the floor, so a folded leg ends the episode; docs/EXPERTS.md), while Brax's PPO
-with its tuned ant settings (`PPO_SCHEDULE`, those of Brax's training colab) is the trainer Brax
-ships for this task. The env is the one the imitation runs step (the env file's `physics:`).
+with its tuned ant settings (`PPO_SCHEDULE`) is what Brax's training colab trains this task with.
+The env is the one the imitation runs step (the env file's `physics:`).
 
 Brax's policy is an MLP (swish, hidden (32,) * 4) on the observation normalised by its running mean
-and std; the first half of its last layer is the tanh-normal's location, and the deterministic action
+and std; the first half of its last layer's outputs is the tanh-normal's location, and the deterministic action
 is tanh(location). That is the exported policy format (`arc_jax.bridge.policy`) exactly: the hidden
 layers, the location's columns of the last layer, obs_mean and obs_std (`policy_layers`). Brax's
 scale is a softplus of the other half, which our Actor's log_std head does not express, so the demos
@@ -41,7 +41,7 @@ from envs.spec import DEMO_DIR
 from experiments.mujoco_expert import EXPERT_DIR, record_best_first
 
 RUN_FILE, METRICS_FILE, RESULTS_FILE = "ppo_run.json", "metrics.jsonl", "results.json"
-# Brax's training colab's ant settings (brax/training/agents/ppo), 4 evaluations' worth of steps apart.
+# Brax's training colab's ant settings for its ppo.train; num_evals 21: an evaluation every 2.5M env steps.
 PPO_SCHEDULE = {
     "total_steps": 50_000_000,
     "num_envs": 4096,
