@@ -34,6 +34,7 @@ import time
 import jax
 import numpy as np
 
+from arc_jax.checkpoint import write_json_atomic
 from arc_jax.demos import save_demos
 from arc_jax.evaluate import rollout
 from arc_jax.export import export_actor, jax_policy
@@ -118,18 +119,18 @@ def train_ppo_expert(
     budget = overrides.pop("time_budget_s", None)
     settings = {**PPO_SCHEDULE, **overrides}
     check_settings(settings, budget)
-    spec = _env_spec(env)
     saved = latest_params(run_dir) if resume else None
     if resume and saved is None:
         raise SystemExit(f"experiments.expert: resume=true but {run_dir} holds no saved networks")
     if not resume and glob.glob(os.path.join(run_dir, "params_*.pkl")):
         raise SystemExit(f"experiments.expert: {run_dir} already holds a PPO run; resume=true continues it")
+    spec = _env_spec(env)
     os.makedirs(run_dir, exist_ok=True)
     done_steps, params = saved if saved is not None else (0, None)
     if resume:
         with open(os.path.join(run_dir, RUN_FILE)) as f:
             settings = {**json.load(f)["settings"], **overrides}
-    _write_json(os.path.join(run_dir, RUN_FILE), {"env": env, "trainer": "ppo", "settings": settings,
+    write_json_atomic(os.path.join(run_dir, RUN_FILE), {"env": env, "trainer": "ppo", "settings": settings,
                                                    "physics": spec.info.get("physics")})
     remaining = int(settings["total_steps"]) - done_steps
     # The wall clock goes on from the last evaluation logged (a resumed run's is the sum of its sittings).
@@ -166,7 +167,7 @@ def train_ppo_expert(
             )
         except _BudgetReached:
             print(f"time budget of {budget} s reached; resume with resume=true run_dir={run_dir}")
-    return export_ppo_expert(run_dir, episodes, demo_out, policy_out)
+    return export_ppo_expert(run_dir, episodes, demo_out, policy_out, spec)
 
 
 def check_settings(settings: dict, budget) -> None:
@@ -223,13 +224,13 @@ def latest_params(run_dir: str) -> tuple[int, object] | None:
 
 
 def export_ppo_expert(run_dir: str, episodes: int = 16, demo_out: str | None = None,
-                      policy_out: str | None = None) -> dict:
+                      policy_out: str | None = None, spec=None) -> dict:
     """Score (20 deterministic episodes), record `episodes` deterministic demos (best first) and export
-    the newest saved networks of a PPO expert run."""
+    the newest saved networks of a PPO expert run. spec: the run's EnvSpec, when the caller has built it."""
     with open(os.path.join(run_dir, RUN_FILE)) as f:
         info = json.load(f)
     env = info["env"]
-    spec = _env_spec(env)
+    spec = spec or _env_spec(env)
     saved = latest_params(run_dir)
     if saved is None:
         raise FileNotFoundError(f"{run_dir} holds no saved networks (params_*.pkl)")
@@ -248,10 +249,11 @@ def export_ppo_expert(run_dir: str, episodes: int = 16, demo_out: str | None = N
     device = device_description()
     policy_out = policy_out or os.path.join(EXPERT_DIR, f"{env}.npz")
     tree, obs_mean, obs_std = policy_layers(params, spec.action_size)
+    hidden = [int(layer["kernel"].shape[1]) for layer in tree["params"]["MLP_0"].values()]
     export_actor(
         policy_out, tree, obs_mean, obs_std, activation=ACTIVATION, env=env, algo="ppo",
         config_hash=_settings_hash(info["settings"]), seed=int(info["settings"]["seed"]), seed_index=0,
-        step=int(env_steps), episode_length=int(T), hidden=[int(k.shape[1]) for k in _hidden_kernels(tree)],
+        step=int(env_steps), episode_length=int(T), hidden=hidden,
         trainer="Brax's ppo.train (experiments.ppo_expert)",
         deterministic_return_mean=float(score.mean()), deterministic_return_std=float(score.std()),
     )
@@ -279,17 +281,12 @@ def export_ppo_expert(run_dir: str, episodes: int = 16, demo_out: str | None = N
         "total_env_steps": int(env_steps), "export_max_action_gap": gap, "device": device,
         "demo_file": demo_out, "policy_file": policy_out,
     }
-    _write_json(os.path.join(run_dir, RESULTS_FILE), summary)
+    write_json_atomic(os.path.join(run_dir, RESULTS_FILE), summary)
     print(f"{env} expert: deterministic return {summary['deterministic_return_mean']:.1f} ± "
           f"{summary['deterministic_return_std']:.1f} (20 episodes); demos {summary['demo_return_mean']:.1f} ± "
           f"{summary['demo_return_std']:.1f}, lengths {min(summary['demo_lengths'])}-{max(summary['demo_lengths'])}; "
           f"{env_steps} env steps of Brax's PPO on {device}")
     return summary
-
-
-def _hidden_kernels(tree: dict) -> list[np.ndarray]:
-    hidden = tree["params"]["MLP_0"]
-    return [hidden[name]["kernel"] for name in sorted(hidden, key=lambda n: int(n.rsplit("_", 1)[1]))]
 
 
 def _env_spec(env: str):
@@ -307,10 +304,3 @@ def _settings_hash(settings: dict) -> str:
     import hashlib
 
     return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:12]
-
-
-def _write_json(path: str, obj: dict) -> None:
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=2)
-    os.replace(tmp, path)
