@@ -91,7 +91,7 @@ class TrainConfig:
     expert_episodes: int = 64
     normalise_obs: bool = True
     # lower bound on the normaliser's per-dimension std (0: none). An expert that barely moves in a
-    # dimension (ant's torso height and orientation while it stands: std 0.026 and 0.002) otherwise
+    # dimension (the earlier standing ant expert's torso height and orientation: std 0.026 and 0.002) otherwise
     # puts any other state hundreds of stds away, which saturates the discriminator
     obs_std_floor: float = 0.0
     # behaviour cloning: total_steps counts gradient steps. bc_style "mean" (ours): random batches,

@@ -2,8 +2,8 @@ name: ant
 family: mujoco
 backend: mjx
 # MJX solver options: Brax's own for its MJX ant (Newton, 1 iteration, 4 line-search iterations), so
-# physics=brax is the same; 4 iterations give the shipped expert the same return at 1.6-2x the cost
-# per step on the CPU (benchmarks/physics.py).
+# physics=brax is the same. The shipped expert (Brax's PPO) was trained under them: with 4 iterations,
+# at 1.6-2x the cost per step on the CPU, it falls in every episode (benchmarks/physics.py).
 physics: {solver: newton, iterations: 1, ls_iterations: 4}
 episode_length: 1000
 num_envs: 100          # vectorised (10 env steps each per training call); train_every and loops keep the paper's ratio
