@@ -313,9 +313,9 @@ def test_actor_log_std_is_clipped():
 
 
 def test_config_hash_of_earlier_runs_is_kept():
-    # A run recorded before `logit_clip` existed (docs/results): its run.json has no such key, and
-    # its config must still hash to the stored value, or its checkpoints would refuse to resume.
-    run_json = pathlib.Path(__file__).parents[1] / "docs/results/halfcheetah_100k_refdisc_cpu/arc_gail/run.json"
+    # A run recorded before `logit_clip` existed (a halfcheetah arc_gail run): its run.json has no
+    # such key, and its config must still hash to the stored value, or its checkpoints would refuse to resume.
+    run_json = pathlib.Path(__file__).parent / "data" / "run_before_logit_clip.json"
     info = json.loads(run_json.read_text())
     assert "logit_clip" not in info["config"]
     cfg = TrainConfig.from_dict(info["config"])
