@@ -12,7 +12,9 @@ Settings (`--settings`, per task):
 - `newton1`: Newton, 1 iteration, 4 line-search iterations (what Brax's MJX ant sets);
 - `newton4_ls4`: Newton, 4 iterations, 4 line-search iterations (`ls4` on all but ant);
 - `newton2_ls4`: Newton, 2 iterations, 4 line-search iterations;
-- `env`: the env file's `physics:` (experiments/conf/env/<name>.yaml), the experiments' default.
+- `env`: the env file's `physics:` (experiments/conf/env/<name>.yaml), the experiments' default;
+- `gym_floor`: the env file's, with every body geom touching the floor (`floor_geoms`), as in Gym's
+  xmls (Brax's let a few: the ant's four feet, hopper's foot).
 A setting whose solver options equal an earlier one's for that task is not measured again: its
 entry names the setting it equals.
 
@@ -41,6 +43,7 @@ import time
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import yaml
 
@@ -58,7 +61,8 @@ FIXED = {
     "newton4_ls4": {"solver": "newton", "iterations": 4, "ls_iterations": 4},
     "newton2_ls4": {"solver": "newton", "iterations": 2, "ls_iterations": 4},
 }
-SETTINGS = (*FIXED, "env")
+DESCRIBED = {"env": "the env file's physics", "gym_floor": "the env file's, every body geom on the floor"}
+SETTINGS = (*FIXED, *DESCRIBED)
 
 
 def env_file_physics(name: str) -> dict | None:
@@ -68,6 +72,11 @@ def env_file_physics(name: str) -> dict | None:
 
 
 def setting_physics(name: str, setting: str) -> dict | None:
+    if setting == "gym_floor":  # the env file's, with every body geom on the floor (as Gym's xmls have it)
+        model = make_brax_env(name, "mjx").unwrapped.sys.mj_model
+        body = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, i) for i in range(model.ngeom)
+                if model.geom_conaffinity[i] == 0]
+        return {**(env_file_physics(name) or {}), "floor_geoms": body}
     return env_file_physics(name) if setting == "env" else FIXED[setting]
 
 
@@ -177,7 +186,11 @@ def write(out: str, result: dict) -> None:
 
 
 def _options(physics: dict) -> str:
-    return f"{physics['solver']}, {physics['iterations']} it, ls {physics['ls_iterations']}"
+    """Solver, iterations and line search; then the geoms touching the floor, where recorded."""
+    text = f"{physics['solver']}, {physics['iterations']} it, ls {physics['ls_iterations']}"
+    if "floor_geoms" in physics:
+        text += "; floor: " + " + ".join(g.removesuffix("_geom") for g in physics["floor_geoms"])
+    return text
 
 
 def table(result: dict) -> str:
@@ -258,7 +271,7 @@ def main(argv: list[str] | None = None) -> None:
         "cpu_count": os.cpu_count(),
         "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "xla_flags": os.environ.get("XLA_FLAGS", ""),
-        "settings": {k: FIXED.get(k, "the env file's physics") for k in args.settings},
+        "settings": {k: FIXED.get(k, DESCRIBED.get(k)) for k in args.settings},
         "tasks": {},
     }
     if args.merge and os.path.exists(args.out):  # add to an earlier result, entry by entry

@@ -9,9 +9,11 @@ the 1000-step limit is `EnvSpec.episode_length`, applied by the trainers.
 
 Physics (MJX only): `physics` sets the constraint solver's options on the env's system (Brax's
 `PipelineEnv.sys`, through `sys.tree_replace`): `solver` ("newton" or "cg"), `iterations` (solver
-iterations) and `ls_iterations` (line-search iterations per solver iteration). None keeps Brax's own:
-the xml's Newton with 4 iterations and MuJoCo's 50 line-search iterations for hopper, walker2d and
-halfcheetah; Newton, 1 iteration, 4 line-search iterations (and Euler damping off) for Brax's MJX ant.
+iterations) and `ls_iterations` (line-search iterations per solver iteration); and `floor_geoms`, the
+body geoms that collide with the floor (their `geom_contype`; `arc_jax.bridge.mujoco_sim.floor_contypes`).
+None keeps Brax's own: the xml's Newton with 4 iterations and MuJoCo's 50 line-search iterations for
+hopper, walker2d and halfcheetah; Newton, 1 iteration, 4 line-search iterations (and Euler damping off)
+for Brax's MJX ant; the xmls' floor contacts (the ant: its four feet only).
 The experiments' defaults are in `experiments/conf/env/<name>.yaml` (`physics:`), measured by
 `benchmarks/physics.py`.
 
@@ -40,7 +42,7 @@ from brax.envs.base import Env, State, Wrapper
 from brax.mjx import pipeline as mjx_pipeline
 from mujoco import mjx
 
-from arc_jax.bridge.mujoco_sim import PHYSICS_KEYS
+from arc_jax.bridge.mujoco_sim import PHYSICS_KEYS, floor_contypes, floor_geoms
 from arc_jax.bridge.mujoco_sim import check_physics as check_solver_options
 from envs.spec import BRAX_TASKS, EnvSpec
 
@@ -101,24 +103,31 @@ def check_physics(physics: Mapping | None) -> dict | None:
 
 
 def physics_of(env: Env) -> dict:
-    """The solver options an MJX env steps with: {"solver", "iterations", "ls_iterations"}."""
-    opt = env.unwrapped.sys.opt
+    """The physics an MJX env steps with: {"solver", "iterations", "ls_iterations", "floor_geoms"}."""
+    sys = env.unwrapped.sys
     names = {int(v): k for k, v in SOLVERS.items()}
     return {
-        "solver": names.get(int(opt.solver), str(opt.solver)),
-        "iterations": int(opt.iterations),
-        "ls_iterations": int(opt.ls_iterations),
+        "solver": names.get(int(sys.opt.solver), str(sys.opt.solver)),
+        "iterations": int(sys.opt.iterations),
+        "ls_iterations": int(sys.opt.ls_iterations),
+        "floor_geoms": floor_geoms(sys.mj_model),
     }
 
 
 def _set_physics(env: Env, physics: dict) -> None:
-    """Replace the solver options of `env`'s system in place (only those that differ, so settings
-    equal to Brax's leave its system untouched)."""
+    """Replace the physics of `env`'s system in place (only what differs, so settings equal to Brax's
+    leave its system untouched). The floor contacts change both the MJX system's `geom_contype` and
+    its `mj_model`'s (which `physics_of` reads)."""
     pipeline_env = env.unwrapped
     current = physics_of(env)
     changes = {}
     for key, value in physics.items():
-        if value != current[key]:
+        if value == current[key]:
+            continue
+        if key == "floor_geoms":
+            mj_model = pipeline_env.sys.mj_model
+            mj_model.geom_contype[:] = changes["geom_contype"] = floor_contypes(mj_model, value)
+        else:
             changes[f"opt.{key}"] = SOLVERS[value] if key == "solver" else int(value)
     if changes:
         pipeline_env.sys = pipeline_env.sys.tree_replace(changes)

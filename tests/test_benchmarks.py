@@ -61,8 +61,9 @@ def test_peer_envs_step_with_the_named_physics():
 
     brax_own, env_file = (peers.resolve_physics("hopper", "mjx", s) for s in ("brax", "env"))
     assert brax_own.options is None
-    assert brax_own.expected == {"solver": "newton", "iterations": 4, "ls_iterations": 50}
-    assert env_file.expected == {"solver": "newton", "iterations": 4, "ls_iterations": 4}  # conf/env/hopper.yaml
+    floor = {"floor_geoms": ["foot_geom"]}  # Brax's hopper: the foot alone touches the floor, in both
+    assert brax_own.expected == {"solver": "newton", "iterations": 4, "ls_iterations": 50, **floor}
+    assert env_file.expected == {"solver": "newton", "iterations": 4, "ls_iterations": 4, **floor}  # hopper.yaml
     for physics in (brax_own, env_file):
         env = peers.peer_env("hopper", "mjx", physics)
         # Brax's trainer wraps the env it is given; the wrapped env reads back the same options.

@@ -1,8 +1,9 @@
-"""The Mujoco tasks' MJX solver options: `physics=brax` is Brax's own, the env files' defaults are
-what a run steps with and records, and the fast default leaves a shipped expert's trajectory as it is.
+"""The Mujoco tasks' MJX physics: `physics=brax` is Brax's own, the env files' defaults are what a run
+steps with and records, the fast default leaves a shipped expert's trajectory as it is, and the ant's
+torso touching the floor keeps a fold from ending its episode.
 
-One compile per physics setting (a single hopper env, 100 steps); the rest builds envs without
-compiling anything.
+One compile per physics setting (a single hopper env, 100 steps; a single ant env, 30 steps); the rest
+builds envs without compiling anything.
 """
 
 from __future__ import annotations
@@ -24,28 +25,39 @@ from envs.registry import BRAX_TASKS, make_env
 from experiments import run as run_cli
 
 STEPS = 100
+ANT_FEET = ["fourth_foot_geom", "left_foot_geom", "right_foot_geom", "third_foot_geom"]
+
+
+def resolved(name: str, physics: dict | None) -> dict:
+    """What an env of task `name` steps with under `physics`: Brax's own, with `physics` on top."""
+    return {**brax_physics(name), **(physics or {})}
 
 
 @pytest.mark.parametrize("name", BRAX_TASKS)
 def test_brax_physics_is_braxs_own(name: str):
     """No physics (what physics=brax resolves to) leaves Brax's system untouched; the env file's
     options are the ones the env then steps with."""
-    own = brax.envs.get_environment(name, backend="mjx").sys.opt
+    own = brax.envs.get_environment(name, backend="mjx").sys
     for physics in (None, brax_physics(name)):  # Brax's own, given explicitly: nothing is replaced
-        opt = make_env(name, physics=physics).env.unwrapped.sys.opt
-        assert (opt.solver, opt.iterations, opt.ls_iterations, opt.disableflags) == (
-            own.solver, own.iterations, own.ls_iterations, own.disableflags)
+        sys = make_env(name, physics=physics).env.unwrapped.sys
+        assert (sys.opt.solver, sys.opt.iterations, sys.opt.ls_iterations, sys.opt.disableflags) == (
+            own.opt.solver, own.opt.iterations, own.opt.ls_iterations, own.opt.disableflags)
+        np.testing.assert_array_equal(sys.geom_contype, own.geom_contype)
+        np.testing.assert_array_equal(sys.mj_model.geom_contype, own.mj_model.geom_contype)
     default = env_file_physics(name)
-    assert physics_of(make_env(name, physics=default).env) == default
+    assert physics_of(make_env(name, physics=default).env) == resolved(name, default)
     assert run_cli.compose([f"env={name}"]).physics == default
     assert run_cli.compose([f"env={name}", "physics=brax"]).physics == "brax"  # make_env gets None
 
 
 def test_brax_defaults_are_the_measured_ones():
-    """Brax 0.14.2's options, as benchmarks/physics.py measured against (its ant sets its own)."""
-    assert brax_physics("ant") == {"solver": "newton", "iterations": 1, "ls_iterations": 4}
-    for name in ("hopper", "walker2d", "halfcheetah"):
-        assert brax_physics(name) == {"solver": "newton", "iterations": 4, "ls_iterations": 50}
+    """Brax 0.14.2's options, as benchmarks/physics.py measured against (its ant sets its own), and the
+    geoms its xmls let touch the floor."""
+    assert brax_physics("ant") == {"solver": "newton", "iterations": 1, "ls_iterations": 4, "floor_geoms": ANT_FEET}
+    floors = {"hopper": ["foot_geom"], "walker2d": ["foot_geom", "foot_left_geom", "torso_geom"],
+              "halfcheetah": ["bfoot", "bthigh", "ffoot", "fthigh", "head"]}
+    for name, floor in floors.items():
+        assert brax_physics(name) == {"solver": "newton", "iterations": 4, "ls_iterations": 50, "floor_geoms": floor}
 
 
 def test_run_json_names_its_physics(tmp_path):
@@ -53,7 +65,8 @@ def test_run_json_names_its_physics(tmp_path):
         got = prepare(run_cli.compose(["algo=sac", f"run_dir={tmp_path / 'r'}", *argv]))[3]
         return got["physics"], got["physics_options"]
 
-    assert info("env=hopper") == (env_file_physics("hopper"), env_file_physics("hopper"))
+    assert info("env=hopper") == (env_file_physics("hopper"), resolved("hopper", env_file_physics("hopper")))
+    assert info("env=ant")[1]["floor_geoms"] == sorted([*ANT_FEET, "torso_geom"])
     assert info("env=hopper", "physics=brax") == ("brax", brax_physics("hopper"))
     assert info("env=hopper", "env.physics.ls_iterations=8")[1]["ls_iterations"] == 8
     assert info("env=driving1d") == (None, None)
@@ -63,6 +76,9 @@ def test_run_json_names_its_physics(tmp_path):
     (["env=hopper", "physics=fast"], "unknown physics 'fast'; valid: env"),
     (["env=hopper", "env.physics.solver=pgs"], "unknown MJX solver 'pgs'; valid solvers: newton, cg"),
     (["env=hopper", "env.physics.iterations=0"], "physics iterations must be a positive integer"),
+    (["env=ant", "env.physics.floor_geoms=[torso_geom,tail]"], "unknown geom 'tail' in physics floor_geoms; "
+     "this model's body geoms: torso_geom, aux_1_geom"),
+    (["env=ant", "env.physics.floor_geoms=torso_geom"], "physics floor_geoms must be a list of geom names"),
 ])
 def test_bad_physics_is_one_clear_line(tmp_path, capsys, argv, message):
     run_dir = tmp_path / "run"
@@ -83,7 +99,7 @@ def test_resume_keeps_the_runs_physics(tmp_path):
     (tmp_path / "run.json").write_text(json.dumps(info))
     assert run_cli.compose([f"run_dir={tmp_path}", "resume=true"]).physics == env_file_physics("hopper")
     assert physics_of(build_trainer(old)[0].env) == brax_physics("hopper")
-    assert physics_of(build_trainer(info)[0].env) == env_file_physics("hopper")
+    assert physics_of(build_trainer(info)[0].env) == resolved("hopper", env_file_physics("hopper"))
 
 
 def _expert_trajectory(physics: dict | None) -> np.ndarray:
@@ -109,3 +125,30 @@ def test_default_physics_keeps_the_experts_trajectory():
     assert np.abs(own).max() > 1.0  # it moves
     np.testing.assert_allclose(fast, own, rtol=0, atol=1e-4)
     assert jnp.isfinite(fast).all()
+
+
+def _fold_heights(physics: dict | None) -> tuple[np.ndarray, np.ndarray]:
+    """The ant's torso height and done over 30 steps of a folding open-loop action from one start:
+    a_j(t) = 0.3 sin(t + 1.3 j) (experiments/fall_probe.py; under Brax's floor it ends at step 24)."""
+    env = make_env("ant", physics=physics).env
+
+    def run(key):
+        def step(state, t):
+            state = env.step(state, 0.3 * jnp.sin(t + 1.3 * jnp.arange(env.action_size)))
+            return state, (state.pipeline_state.x.pos[0, 2], state.done)
+
+        return jax.lax.scan(step, env.reset(key), jnp.arange(30, dtype=jnp.float32))[1]
+
+    return jax.device_get(jax.jit(run)(jax.random.PRNGKey(1)))
+
+
+def test_the_ants_torso_on_the_floor_survives_a_fold():
+    """Brax's ant touches the floor with its feet only: folded, its torso sinks below the healthy
+    height 0.2 and the episode ends. The env file's floor holds the torso too (as Gym's Ant-v2 holds
+    every geom): it comes to rest on the floor at its radius, 0.25, and the episode goes on."""
+    assert env_file_physics("ant")["floor_geoms"] == sorted([*ANT_FEET, "torso_geom"])
+    z_brax, done_brax = _fold_heights(None)
+    z_env, done_env = _fold_heights(env_file_physics("ant"))
+    assert done_brax.any() and z_brax[np.argmax(done_brax > 0)] < 0.2
+    assert not done_env.any()
+    assert 0.23 < z_env.min() < 0.27

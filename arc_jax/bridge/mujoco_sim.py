@@ -22,8 +22,9 @@ arguments) wrapped in `envs.brax_tasks.ClipAction`:
 - the action: clipped to [-1, 1] and written to ctrl for each of the n_frames mj_step calls;
 - observation, reward and termination from `data.qpos`, `data.qvel` and the torso's `data.xpos[1]`
   (Brax's `x.pos[0]`: MJX's xpos, like C's, is computed before the last substep's integration);
-- the solver options (`physics`): solver, iterations, ls_iterations as `envs/brax_tasks.py` sets
-  them on the MJX model, and for the ant Brax's MJX-only `opt.disableflags = mjDSBL_EULERDAMP`.
+- the physics (`physics`): solver, iterations, ls_iterations as `envs/brax_tasks.py` sets them on the
+  MJX model, and for the ant Brax's MJX-only `opt.disableflags = mjDSBL_EULERDAMP`; `floor_geoms`, the
+  body geoms that collide with the floor (`floor_contypes`).
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ import mujoco
 import numpy as np
 
 ASSETS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "assets")
-PHYSICS_KEYS = ("solver", "iterations", "ls_iterations")
+PHYSICS_KEYS = ("solver", "iterations", "ls_iterations", "floor_geoms")
 SOLVERS = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}
 
 
@@ -68,9 +69,10 @@ TASKS = {
 
 
 def check_physics(physics: Mapping | None, solver_word: str = "solver") -> dict:
-    """The solver options, checked (keys among PHYSICS_KEYS, solver in SOLVERS, positive integer
-    iteration counts); None is {}. Raises ValueError with one line (`solver_word` names the solver
-    in it). The MJX envs (envs.brax_tasks) check theirs with this too: the options are the same."""
+    """The physics settings, checked (keys among PHYSICS_KEYS, solver in SOLVERS, positive integer
+    iteration counts, floor_geoms a list of geom names, returned sorted); None is {}. Raises ValueError
+    with one line (`solver_word` names the solver in it). The MJX envs (envs.brax_tasks) check theirs
+    with this too: the settings are the same. Whether the geoms exist is `floor_contypes`' check."""
     if physics is None:
         return {}
     if not isinstance(physics, Mapping):
@@ -84,13 +86,45 @@ def check_physics(physics: Mapping | None, solver_word: str = "solver") -> dict:
     for key in ("iterations", "ls_iterations"):
         if key in out and (isinstance(out[key], bool) or not isinstance(out[key], int) or out[key] < 1):
             raise ValueError(f"physics {key} must be a positive integer, got {out[key]!r}")
+    if "floor_geoms" in out:
+        geoms = out["floor_geoms"]
+        if isinstance(geoms, str) or not isinstance(geoms, (list, tuple)) or not all(isinstance(g, str) for g in geoms):
+            raise ValueError(f"physics floor_geoms must be a list of geom names, got {geoms!r}")
+        out["floor_geoms"] = sorted(set(geoms))
     return out
+
+
+def floor_geoms(model: mujoco.MjModel) -> list[str]:
+    """The body geoms of `model` that collide with the floor, sorted by name: those whose contype
+    meets the floor's conaffinity (the floor: the geoms with a conaffinity, in Brax's four tasks the
+    plane alone)."""
+    floor = np.bitwise_or.reduce(model.geom_conaffinity[model.geom_conaffinity > 0], initial=0)
+    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, i) for i in range(model.ngeom)]
+    return sorted(n for i, n in enumerate(names) if model.geom_conaffinity[i] == 0 and model.geom_contype[i] & floor)
+
+
+def floor_contypes(model: mujoco.MjModel, geoms: list[str]) -> np.ndarray:
+    """`model.geom_contype` with exactly the body geoms named in `geoms` colliding with the floor
+    (contype 1; every other body geom 0, so none collides; the floor's own entries kept). Brax's xmls
+    let few geoms touch the floor (the ant: its four feet; walker2d: torso and feet); Gym's let every
+    body geom. Raises ValueError naming an unknown geom and the model's body geoms."""
+    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, i) for i in range(model.ngeom)]
+    body = [n for i, n in enumerate(names) if model.geom_conaffinity[i] == 0]
+    unknown = sorted(set(geoms) - set(body))
+    if unknown:
+        raise ValueError(
+            f"unknown geom {unknown[0]!r} in physics floor_geoms; this model's body geoms: {', '.join(body)}")
+    contype = np.array(model.geom_contype, copy=True)
+    for i, n in enumerate(names):
+        if model.geom_conaffinity[i] == 0:
+            contype[i] = 1 if n in geoms else 0
+    return contype
 
 
 class MujocoTask:
     """A Brax task on C MuJoCo (float64). `reset(rng) -> obs`, `step(action) -> (obs, reward, done)`.
 
-    physics: None for Brax's own solver options, or a mapping of some of PHYSICS_KEYS applied on top.
+    physics: None for Brax's own, or a mapping of some of PHYSICS_KEYS applied on top.
     """
 
     def __init__(self, name: str, physics: Mapping | None = None):
@@ -102,7 +136,10 @@ class MujocoTask:
         if name == "ant":  # Brax's ant sets this on its MJX model (brax/envs/ant.py), whatever the physics
             self.model.opt.disableflags = int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
         for key, value in {**dict(task.brax_physics), **check_physics(physics)}.items():
-            setattr(self.model.opt, key, SOLVERS[value] if key == "solver" else int(value))
+            if key == "floor_geoms":
+                self.model.geom_contype[:] = floor_contypes(self.model, value)
+            else:
+                setattr(self.model.opt, key, SOLVERS[value] if key == "solver" else int(value))
         # Brax's start pose, `sys.init_q`: the xml's custom numeric "init_qpos" where it has one (the
         # ant's, standing on its legs at z 0.55), else MuJoCo's qpos0 (brax.io.mjcf.load_model).
         try:
@@ -115,11 +152,11 @@ class MujocoTask:
 
     @property
     def physics(self) -> dict:
-        """The solver options the model steps with."""
+        """The physics the model steps with (solver options and floor_geoms)."""
         names = {int(v): k for k, v in SOLVERS.items()}
         opt = self.model.opt
         return {"solver": names.get(int(opt.solver), int(opt.solver)), "iterations": int(opt.iterations),
-                "ls_iterations": int(opt.ls_iterations)}
+                "ls_iterations": int(opt.ls_iterations), "floor_geoms": floor_geoms(self.model)}
 
     def set_state(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
         """Put the model in (qpos, qvel), run mj_forward (Brax's pipeline_init) and return the observation."""

@@ -1,10 +1,20 @@
 name: ant
 family: mujoco
 backend: mjx
-# MJX solver options: Brax's own for its MJX ant (Newton, 1 iteration, 4 line-search iterations), so
-# physics=brax is the same. The shipped expert (Brax's PPO) was trained under them: with 4 iterations,
-# at 1.6-2x the cost per step on the CPU, it falls in every episode (benchmarks/physics.py).
-physics: {solver: newton, iterations: 1, ls_iterations: 4}
+# MJX solver options: Brax's own for its MJX ant (Newton, 1 iteration, 4 line-search iterations). The
+# shipped expert (Brax's PPO) was trained under them: with 4 iterations, at 1.6-2x the cost per step on
+# the CPU, it falls in every episode (benchmarks/physics.py).
+# Floor contacts: OURS. Brax's ant touches the floor with its four feet only, so a folded ant's torso sinks
+# through the floor below the healthy height 0.2 and its episode ends; Gym's Ant-v2 (the paper's), whose
+# geoms all touch the floor, lies on its torso and goes on. With the torso touching too, a fold no longer
+# ends the episode (experiments/fall_probe.py) and the expert keeps its walk (5162 against 5029 on Brax's
+# floor, every episode 1000 steps; benchmarks/physics.py). Every body geom, as in Gym, costs the expert a
+# third (its legs meet the floor) at twice the cost per step. physics=brax: Brax's own, the feet only.
+physics:
+  solver: newton
+  iterations: 1
+  ls_iterations: 4
+  floor_geoms: [fourth_foot_geom, left_foot_geom, right_foot_geom, third_foot_geom, torso_geom]
 episode_length: 1000
 num_envs: 100          # vectorised (10 env steps each per training call); train_every and loops keep the paper's ratio
 train_every: 1000
