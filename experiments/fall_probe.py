@@ -1,13 +1,21 @@
-"""How much action a Brax task takes before its episode ends: open-loop periodic actions.
+"""How a Brax task's episodes end: open-loop periodic actions, or a trained policy.
 
     python -m experiments.fall_probe env=ant [steps=300] [out=PATH]
+    python -m experiments.fall_probe env=ant policy=POLICY.npz [episodes=20] [steps=1000] [out=PATH]
 
-From one start (seed 1), action a_j(t) = amplitude * sin(t + 1.3 j) for amplitudes 0, 0.1, 0.3, 0.5 and
-1, under Brax's own physics and the env file's (`physics:`). Per row: the step at which the episode ended
-(Brax's termination; -1: it did not within `steps`), and the torso's height range up to then and at the
-end. Shows why exploration is hard on a task: Brax's ant collides with the floor through its four feet
-only (assets/ant.xml: geoms default to contype 0, the feet set 1), so when the legs fold the torso sinks
-through the floor below the healthy height 0.2, and a forceful action throws it above 1.0.
+Open loop (no `policy`): from one start (seed 1), action a_j(t) = amplitude * sin(t + 1.3 j) for
+amplitudes 0, 0.1, 0.3, 0.5 and 1, under Brax's own physics and the env file's (`physics:`). Per row:
+the step at which the episode ended (Brax's termination; -1: it did not within `steps`), and the
+torso's height range up to then and at the end. Shows why exploration is hard on a task: Brax's ant
+collides with the floor through its four feet only (assets/ant.xml: geoms default to contype 0, the
+feet set 1), so when the legs fold the torso sinks through the floor below the healthy height 0.2, and
+a forceful action throws it above 1.0.
+
+With `policy` (an exported policy file, `python -m experiments.export`): its deterministic actions over
+`episodes` episodes from the reset keys of seed 0 (benchmarks/physics.py's starts), under both physics.
+Per episode the step it ended at and the torso's height there; counted by how they ended: below the
+task's healthy torso height (a fold), above it (a jump), otherwise (another termination, e.g. hopper's
+angle) or not within `steps`. Shows which way out of an episode a policy has learned.
 """
 
 from __future__ import annotations
@@ -53,25 +61,83 @@ def probe(env_name: str, physics: dict | None, steps: int) -> list[dict]:
     return rows
 
 
+def end_causes(ended_at: np.ndarray, z_end: np.ndarray, z_range: tuple[float, float] | None) -> dict:
+    """Counts of how episodes ended: `ended_at` [E] (-1: not ended), the torso height where each ended
+    [E], the task's healthy torso range (None: the task has none)."""
+    ended = ended_at >= 0
+    if z_range is None:
+        below = above = np.zeros_like(ended)
+    else:
+        below, above = ended & (z_end < z_range[0]), ended & (z_end > z_range[1])
+    return {"not_ended": int((~ended).sum()), "below_healthy_z": int(below.sum()),
+            "above_healthy_z": int(above.sum()), "other": int((ended & ~below & ~above).sum())}
+
+
+def policy_ends(env_name: str, physics: dict | None, policy_file: str, episodes: int, steps: int) -> dict:
+    """How the deterministic episodes of an exported policy end under `physics` (the module's docstring)."""
+    from arc_jax.export import jax_policy
+
+    env = make_env(env_name, physics=physics).env
+    policy, _ = jax_policy(policy_file)
+
+    def run(key):
+        def step(carry, t):
+            states, alive, ended_at, z_end, total = carry
+            states = jax.vmap(env.step)(states, policy(states.obs))
+            z = states.pipeline_state.x.pos[:, 0, 2]
+            now = (alive > 0) & (states.done > 0)
+            total = total + alive * states.reward
+            return (states, alive * (1.0 - states.done), jnp.where(now, t, ended_at), jnp.where(now, z, z_end),
+                    total), None
+
+        zeros = jnp.zeros((episodes,))
+        carry = (jax.vmap(env.reset)(jax.random.split(key, episodes)), zeros + 1.0,
+                 jnp.full((episodes,), -1, jnp.int32), zeros, zeros)
+        return jax.lax.scan(step, carry, jnp.arange(steps, dtype=jnp.int32))[0][2:]
+
+    ended_at, z_end, returns = (np.asarray(x) for x in jax.device_get(jax.jit(run)(jax.random.PRNGKey(0))))
+    z_range = getattr(env.unwrapped, "_healthy_z_range", None)
+    return {"returns": [round(float(r), 1) for r in returns], "ended_at_step": ended_at.tolist(),
+            "torso_z_at_end": [round(float(z), 3) if e >= 0 else None for e, z in zip(ended_at, z_end, strict=True)],
+            "healthy_z_range": None if z_range is None else list(z_range),
+            "ends": end_causes(ended_at, z_end, z_range)}
+
+
 def main(argv: list[str]) -> dict:
     given = OmegaConf.to_container(OmegaConf.from_dotlist(argv))
     env_name = given.get("env")
     if env_name not in BRAX_TASKS:
         raise SystemExit(f"fall_probe: env= takes one of {', '.join(BRAX_TASKS)}, not {env_name!r}")
-    unknown = sorted(set(given) - {"env", "steps", "out"})
+    unknown = sorted(set(given) - {"env", "steps", "out", "policy", "episodes"})
     if unknown:
-        raise SystemExit(f"fall_probe takes env, steps, out; not {unknown}")
+        raise SystemExit(f"fall_probe takes env, steps, out, policy, episodes; not {unknown}")
+    policy_file = given.get("policy")
+    if policy_file is not None and not os.path.isfile(str(policy_file)):
+        raise SystemExit(f"fall_probe: policy= must be an exported policy file (.npz), not {policy_file!r}")
     file_physics = OmegaConf.to_container(OmegaConf.load(os.path.join(ENV_FILES, f"{env_name}.yaml"))).get("physics")
-    steps = int(given.get("steps", 300))
+    steps = int(given.get("steps", 300 if policy_file is None else 1000))
     out = {"env": env_name, "steps": steps, "physics": {}}
+    if policy_file is not None:
+        episodes = int(given.get("episodes", 20))
+        out.update(policy=os.path.abspath(policy_file), episodes=episodes)
+        for name, physics in (("brax", None), ("env", file_physics)):
+            got = policy_ends(env_name, physics, policy_file, episodes, steps)
+            out["physics"][name] = {"options": physics, **got}
+            print(f"{env_name} physics={name} {os.path.basename(policy_file)}: return {np.mean(got['returns']):.1f}; "
+                  f"episodes {got['ends']}")
+        return _write(out, given.get("out"))
     for name, physics in (("brax", None), ("env", file_physics)):
         rows = probe(env_name, physics, steps)
         out["physics"][name] = {"options": physics, "rows": rows}
         for r in rows:
             print(f"{env_name} physics={name} amplitude {r['amplitude']}: ended at step {r['ended_at_step']}, "
                   f"torso z {r['torso_z_min']}-{r['torso_z_max']}, last {r['torso_z_last']}")
-    if given.get("out"):
-        with open(given["out"], "w") as f:
+    return _write(out, given.get("out"))
+
+
+def _write(out: dict, path: str | None) -> dict:
+    if path:
+        with open(path, "w") as f:
             json.dump(out, f, indent=1)
     return out
 

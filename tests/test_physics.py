@@ -152,3 +152,18 @@ def test_the_ants_torso_on_the_floor_survives_a_fold():
     assert done_brax.any() and z_brax[np.argmax(done_brax > 0)] < 0.2
     assert not done_env.any()
     assert 0.23 < z_env.min() < 0.27
+
+
+def test_fall_probe_counts_how_episodes_end():
+    """experiments.fall_probe's policy mode: each ended episode counted by its torso height against the
+    task's healthy range; a missing policy file is one line before anything is built."""
+    from experiments import fall_probe
+
+    ended_at = np.array([-1, 5, 9, 30, -1, 12])
+    z_end = np.array([0.0, 0.05, 1.07, 0.6, 0.0, 1.0])
+    assert fall_probe.end_causes(ended_at, z_end, (0.2, 1.0)) == {
+        "not_ended": 2, "below_healthy_z": 1, "above_healthy_z": 1, "other": 2}
+    assert fall_probe.end_causes(ended_at, z_end, None) == {
+        "not_ended": 2, "below_healthy_z": 0, "above_healthy_z": 0, "other": 4}
+    with pytest.raises(SystemExit, match="policy= must be an exported policy file"):
+        fall_probe.main(["env=ant", "policy=/nonexistent/policy.npz"])
