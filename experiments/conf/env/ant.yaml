@@ -10,6 +10,8 @@ backend: mjx
 # ends the episode (experiments/fall_probe.py) and the expert keeps its walk (5162 against 5029 on Brax's
 # floor, every episode 1000 steps; benchmarks/physics.py). Every body geom, as in Gym, costs the expert a
 # third (its legs meet the floor) at twice the cost per step. physics=brax: Brax's own, the feet only.
+# The imitation runs still learn to end their episodes, by a jump above the healthy height 1.0 (on Brax's
+# floor too); the standard rows stand longer here (docs/RESULTS.md, Ant).
 physics:
   solver: newton
   iterations: 1
