@@ -43,10 +43,10 @@ import time
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 import yaml
 
+from arc_jax.bridge.mujoco_sim import body_geoms
 from arc_jax.export import jax_policy
 from envs.brax_tasks import make_brax_env, physics_of
 from envs.registry import BRAX_TASKS
@@ -73,10 +73,8 @@ def env_file_physics(name: str) -> dict | None:
 
 def setting_physics(name: str, setting: str) -> dict | None:
     if setting == "gym_floor":  # the env file's, with every body geom on the floor (as Gym's xmls have it)
-        model = make_brax_env(name, "mjx").unwrapped.sys.mj_model
-        body = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, i) for i in range(model.ngeom)
-                if model.geom_conaffinity[i] == 0]
-        return {**(env_file_physics(name) or {}), "floor_geoms": body}
+        body = body_geoms(make_brax_env(name, "mjx").unwrapped.sys.mj_model)
+        return {**(env_file_physics(name) or {}), "floor_geoms": list(body)}
     return env_file_physics(name) if setting == "env" else FIXED[setting]
 
 

@@ -117,16 +117,17 @@ def main(argv: list[str]) -> dict:
     file_physics = OmegaConf.to_container(OmegaConf.load(os.path.join(ENV_FILES, f"{env_name}.yaml"))).get("physics")
     steps = int(given.get("steps", 300 if policy_file is None else 1000))
     out = {"env": env_name, "steps": steps, "physics": {}}
+    settings = (("brax", None), ("env", file_physics))
     if policy_file is not None:
         episodes = int(given.get("episodes", 20))
         out.update(policy=os.path.abspath(policy_file), episodes=episodes)
-        for name, physics in (("brax", None), ("env", file_physics)):
+        for name, physics in settings:
             got = policy_ends(env_name, physics, policy_file, episodes, steps)
             out["physics"][name] = {"options": physics, **got}
             print(f"{env_name} physics={name} {os.path.basename(policy_file)}: return {np.mean(got['returns']):.1f}; "
                   f"episodes {got['ends']}")
         return _write(out, given.get("out"))
-    for name, physics in (("brax", None), ("env", file_physics)):
+    for name, physics in settings:
         rows = probe(env_name, physics, steps)
         out["physics"][name] = {"options": physics, "rows": rows}
         for r in rows:

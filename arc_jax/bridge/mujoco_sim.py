@@ -94,13 +94,18 @@ def check_physics(physics: Mapping | None, solver_word: str = "solver") -> dict:
     return out
 
 
+def body_geoms(model: mujoco.MjModel) -> dict[str, int]:
+    """The body geoms of `model` (every geom but the floor: the geoms with a conaffinity, in Brax's four
+    tasks the plane alone), name -> geom id, in the model's order."""
+    return {mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, i): i for i in range(model.ngeom)
+            if model.geom_conaffinity[i] == 0}
+
+
 def floor_geoms(model: mujoco.MjModel) -> list[str]:
     """The body geoms of `model` that collide with the floor, sorted by name: those whose contype
-    meets the floor's conaffinity (the floor: the geoms with a conaffinity, in Brax's four tasks the
-    plane alone)."""
+    meets the floor's conaffinity."""
     floor = np.bitwise_or.reduce(model.geom_conaffinity[model.geom_conaffinity > 0], initial=0)
-    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, i) for i in range(model.ngeom)]
-    return sorted(n for i, n in enumerate(names) if model.geom_conaffinity[i] == 0 and model.geom_contype[i] & floor)
+    return sorted(n for n, i in body_geoms(model).items() if model.geom_contype[i] & floor)
 
 
 def floor_contypes(model: mujoco.MjModel, geoms: list[str]) -> np.ndarray:
@@ -108,16 +113,14 @@ def floor_contypes(model: mujoco.MjModel, geoms: list[str]) -> np.ndarray:
     (contype 1; every other body geom 0, so none collides; the floor's own entries kept). Brax's xmls
     let few geoms touch the floor (the ant: its four feet; walker2d: torso and feet); Gym's let every
     body geom. Raises ValueError naming an unknown geom and the model's body geoms."""
-    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, i) for i in range(model.ngeom)]
-    body = [n for i, n in enumerate(names) if model.geom_conaffinity[i] == 0]
+    body = body_geoms(model)
     unknown = sorted(set(geoms) - set(body))
     if unknown:
         raise ValueError(
             f"unknown geom {unknown[0]!r} in physics floor_geoms; this model's body geoms: {', '.join(body)}")
     contype = np.array(model.geom_contype, copy=True)
-    for i, n in enumerate(names):
-        if model.geom_conaffinity[i] == 0:
-            contype[i] = 1 if n in geoms else 0
+    for name, i in body.items():
+        contype[i] = 1 if name in geoms else 0
     return contype
 
 
