@@ -2,6 +2,7 @@
 
     python -m experiments.fall_probe env=ant [steps=300] [out=PATH]
     python -m experiments.fall_probe env=ant policy=POLICY.npz [episodes=20] [steps=1000] [out=PATH]
+    python -m experiments.fall_probe env=ant policy=random [episodes=20] [steps=1000] [out=PATH]
 
 Open loop (no `policy`): from one start (seed 1), action a_j(t) = amplitude * sin(t + 1.3 j) for
 amplitudes 0, 0.1, 0.3, 0.5 and 1, under Brax's own physics and the env file's (`physics:`). Per row:
@@ -15,7 +16,8 @@ With `policy` (an exported policy file, `python -m experiments.export`): its det
 `episodes` episodes from the reset keys of seed 0 (benchmarks/physics.py's starts), under both physics.
 Per episode the step it ended at and the torso's height there; counted by how they ended: below the
 task's healthy torso height (a fold), above it (a jump), otherwise (another termination, e.g. hopper's
-angle) or not within `steps`. Shows which way out of an episode a policy has learned.
+angle) or not within `steps`. Shows which way out of an episode a policy has learned. `policy=random`:
+actions uniform in [-1, 1] instead (seed 0), the same starts: how easily the task is left at all.
 """
 
 from __future__ import annotations
@@ -33,6 +35,8 @@ from envs.registry import make_env
 from envs.spec import BRAX_TASKS
 
 AMPLITUDES = (0.0, 0.1, 0.3, 0.5, 1.0)
+RANDOM = "random"  # policy=random: uniform actions, step t's from fold_in(ACTION_KEY, t)
+ACTION_KEY = jax.random.PRNGKey(1)
 ENV_FILES = os.path.join(os.path.dirname(__file__), "conf", "env")
 
 
@@ -74,16 +78,24 @@ def end_causes(ended_at: np.ndarray, z_end: np.ndarray, z_range: tuple[float, fl
 
 
 def policy_ends(env_name: str, physics: dict | None, policy_file: str, episodes: int, steps: int) -> dict:
-    """How the deterministic episodes of an exported policy end under `physics` (the module's docstring)."""
+    """How the deterministic episodes of an exported policy (or, `policy_file` "random", of uniform
+    actions) end under `physics` (the module's docstring)."""
     from arc_jax.export import jax_policy
 
     env = make_env(env_name, physics=physics).env
-    policy, _ = jax_policy(policy_file)
+    if policy_file == RANDOM:
+        def policy(obs, key):
+            return jax.random.uniform(key, (obs.shape[0], env.action_size), minval=-1.0, maxval=1.0)
+    else:
+        deterministic, _ = jax_policy(policy_file)
+
+        def policy(obs, key):
+            return deterministic(obs)
 
     def run(key):
         def step(carry, t):
             states, alive, ended_at, z_end, total = carry
-            states = jax.vmap(env.step)(states, policy(states.obs))
+            states = jax.vmap(env.step)(states, policy(states.obs, jax.random.fold_in(ACTION_KEY, t)))
             z = states.pipeline_state.x.pos[:, 0, 2]
             now = (alive > 0) & (states.done > 0)
             total = total + alive * states.reward
@@ -112,15 +124,16 @@ def main(argv: list[str]) -> dict:
     if unknown:
         raise SystemExit(f"fall_probe takes env, steps, out, policy, episodes; not {unknown}")
     policy_file = given.get("policy")
-    if policy_file is not None and not os.path.isfile(str(policy_file)):
-        raise SystemExit(f"fall_probe: policy= must be an exported policy file (.npz), not {policy_file!r}")
+    if policy_file is not None and policy_file != RANDOM and not os.path.isfile(str(policy_file)):
+        raise SystemExit(
+            f"fall_probe: policy= must be an exported policy file (.npz) or {RANDOM!r}, not {policy_file!r}")
     file_physics = OmegaConf.to_container(OmegaConf.load(os.path.join(ENV_FILES, f"{env_name}.yaml"))).get("physics")
     steps = int(given.get("steps", 300 if policy_file is None else 1000))
     out = {"env": env_name, "steps": steps, "physics": {}}
     settings = (("brax", None), ("env", file_physics))
     if policy_file is not None:
         episodes = int(given.get("episodes", 20))
-        out.update(policy=os.path.abspath(policy_file), episodes=episodes)
+        out.update(policy=RANDOM if policy_file == RANDOM else os.path.abspath(policy_file), episodes=episodes)
         for name, physics in settings:
             got = policy_ends(env_name, physics, policy_file, episodes, steps)
             out["physics"][name] = {"options": physics, **got}

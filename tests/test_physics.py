@@ -167,3 +167,15 @@ def test_fall_probe_counts_how_episodes_end():
         "not_ended": 2, "below_healthy_z": 0, "above_healthy_z": 0, "other": 4}
     with pytest.raises(SystemExit, match="policy= must be an exported policy file"):
         fall_probe.main(["env=ant", "policy=/nonexistent/policy.npz"])
+
+
+def test_uniform_random_actions_leave_the_ant_by_a_jump():
+    """fall_probe's `policy=random`: uniform actions end the ant's episodes on the env file's floor by
+    throwing the torso above the healthy height 1.0 (18 of 20 within 1000 steps, docs/RESULTS.md);
+    8 episodes of 60 steps see some of it, and none sinks below 0.2 (zero actions: none ends)."""
+    from experiments import fall_probe
+
+    got = fall_probe.policy_ends("ant", env_file_physics("ant"), fall_probe.RANDOM, episodes=8, steps=60)
+    ends = got["ends"]
+    assert sum(ends.values()) == 8 and ends["below_healthy_z"] == 0 and ends["above_healthy_z"] >= 1
+    assert len(set(got["returns"])) == 8
