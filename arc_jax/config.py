@@ -26,6 +26,7 @@ _ADDED_LATER = {
     "gp_logit": "raw",
     "bc_style": "mean",
     "eval_along": False,
+    "train_terminations": True,
 }
 
 
@@ -44,6 +45,11 @@ class TrainConfig:
     # until the buffer holds min_steps: True, uniform random actions (SAC's start steps; ours for AIL);
     # False, the initial stochastic policy (the reference's AIL loop, baselines/adv_smm.py:196)
     random_warmup: bool = True
+    # True: a termination ends a training episode and is stored with done = 1 (SPEC, the paper's).
+    # False: the training envs step on through terminations to the time limit, every transition stored
+    # with done = 0 (no way out of an episode to learn); the evaluation still ends at a termination,
+    # and the training return sums the whole episode. A diagnostic, not the paper's setting.
+    train_terminations: bool = True
     # agent
     hidden: tuple[int, ...] = (256, 256)
     activation: str = "relu"
@@ -260,6 +266,7 @@ CHECKS: dict[str, Check] = {
     "min_steps": _up_to_replay_size(0),
     "batch_size": _up_to_replay_size(1),
     "random_warmup": _flag(),
+    "train_terminations": _flag(),
     "hidden": _sizes(),
     "activation": _choice(_activations, "an activation"),
     "actor_lr": _positive(),

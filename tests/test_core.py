@@ -275,6 +275,27 @@ def test_trainer_stores_time_limit_ends_as_not_done(driving_spec):
     assert terminal_ends > 0 and time_limit_ends > 0, (terminal_ends, time_limit_ends)
 
 
+def test_trainer_ignoring_terminations_steps_on_to_the_time_limit(driving_spec):
+    """train_terminations=false: an episode that reaches the goal (a termination) goes on, stored with
+    done 0, and every env resets at the time limit alone."""
+    num_envs, length, per_env = 8, 4, 25
+    cfg = TrainConfig("sac", num_envs=num_envs, train_every=num_envs * per_env, min_steps=num_envs * per_env,
+                      episode_length=length, replay_size=num_envs * per_env, batch_size=num_envs * per_env,
+                      hidden=(8, 8), train_terminations=False)
+    trainer = Trainer(driving_spec, cfg)
+    state, _ = trainer.chunk(trainer.init([0]), 0, 1)
+    data = jax.device_get(state.buffer.data)
+    shaped = lambda x: np.asarray(x)[0].reshape(per_env, num_envs, *np.shape(x)[2:])
+    obs, next_obs, done = shaped(data.obs)[..., 0], shaped(data.next_obs)[..., 0], shaped(data.done)
+    assert (done == 0).all()
+    assert (next_obs >= driving1d.GOAL).any()  # terminations happened, and were stepped through
+    for t in range(per_env - 1):
+        if (t + 1) % length == 0:
+            np.testing.assert_array_equal(obs[t + 1], 0.0)  # the time limit resets every env
+        else:
+            np.testing.assert_array_equal(obs[t + 1], next_obs[t])
+
+
 # -- actor ----------------------------------------------------------------------------------------------------
 
 
