@@ -84,6 +84,8 @@ def test_fetch_reach_run_writes_every_file(tmp_path):
     assert [r["seed"] for r in rows] == [0, 1] and all(r["env_steps"] == 200 for r in rows)
     assert all(np.isfinite(v) for r in rows for v in r.values())
     assert all(0 <= r[f"clipped_{m}"] <= 1 for r in rows for m in ("alone", "mixed", "running"))
+    assert all({"expert_running", "expert_states_policy_sampled", "expert_states_policy_deterministic"} <= set(r)
+               for r in rows)
 
 
 def test_killed_run_resumes_to_the_same_numbers(tmp_path):

@@ -13,6 +13,9 @@ the probe prints the mean logit of
   pairs, on its own with batch statistics: the reward the agent learns from in `batch` mode;
 - `policy_mixed`: the same policy pairs inside a mixed batch with expert pairs;
 - `policy_running`: the running statistics (the reward in `running` mode);
+- `expert_running`, `expert_states_policy_sampled`, `expert_states_policy_deterministic`: the
+  expert's pairs, and the expert's states with the policy's actions there (sampled, and tanh of the
+  mean), with the running statistics: what tells the policy's pairs apart, its states or its actions;
 
 and the action gradient of the logit in each mode: the mean per-sample norm and the norm of the
 batch-mean gradient (the part that moves the whole policy), and the fraction of policy pairs whose
@@ -54,10 +57,20 @@ def probe_seed(trainer, state, key: jax.Array) -> dict:
         "running": lambda x: logits(x, False),
     }
     mixed_disc = logits(jnp.concatenate([expert_x, replay_x]), True)
+    # What tells the policy apart: the expert's own states with the policy's actions there, sampled
+    # and deterministic (running statistics). Near the expert's logit: the states tell; far below it:
+    # the actions do.
+    expert_obs = expert_x[:, : replay.obs.shape[-1]]
+    sampled, _ = losses.sample_policy(trainer.agent.policy_fn, state.agent.actor_params, expert_obs, k_action)
+    deterministic = trainer.agent.act_deterministic(state.agent.actor_params, expert_obs)
     row = {
         "disc_replay": float(jnp.mean(mixed_disc[n:])),
         "disc_expert": float(jnp.mean(mixed_disc[:n])),
         "expert_alone": float(jnp.mean(logits(expert_x, True))),
+        "expert_running": float(jnp.mean(logits(expert_x, False))),
+        "expert_states_policy_sampled": float(jnp.mean(logits(jnp.concatenate([expert_obs, sampled], -1), False))),
+        "expert_states_policy_deterministic": float(
+            jnp.mean(logits(jnp.concatenate([expert_obs, deterministic], -1), False))),
     }
     for name, fn in modes.items():
         policy_logits, vjp = jax.vjp(lambda a, fn=fn: fn(jnp.concatenate([replay.obs, a], -1)), action)
@@ -101,7 +114,8 @@ def main(argv: list[str] | None = None) -> int:
     except (FileNotFoundError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    keys = ["disc_expert", "disc_replay", "expert_alone", "policy_alone", "policy_mixed", "policy_running"]
+    keys = ["disc_expert", "disc_replay", "expert_alone", "policy_alone", "policy_mixed", "policy_running",
+            "expert_running", "expert_states_policy_sampled", "expert_states_policy_deterministic"]
     print("| seed | env steps | " + " | ".join(keys) + " | grad alone (sample / mean) | grad mixed | grad running"
           " | clipped alone / mixed / running |")
     print("| --- " * (len(keys) + 6) + "|")
