@@ -50,6 +50,7 @@ from arc_jax.bridge.mujoco_sim import body_geoms
 from arc_jax.export import jax_policy
 from envs.brax_tasks import make_brax_env, physics_of
 from envs.registry import BRAX_TASKS
+from experiments.fall_probe import episode_ends
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXPERT_DIR = os.path.join(ROOT, "envs", "experts")
@@ -78,33 +79,14 @@ def setting_physics(name: str, setting: str) -> dict | None:
     return env_file_physics(name) if setting == "env" else FIXED[setting]
 
 
-def expert_rollout(env, policy, key, episodes: int, length: int, keep: int):
-    """`episodes` episodes of `policy` from reset keys split from `key`, up to `length` steps.
-    Returns returns [E], lengths [E] (steps before termination, at most `length`), obs [keep, E, o]
-    (the observations acted on at steps 0 .. keep-1) and alive [keep, E]."""
-    states = jax.vmap(env.reset)(jax.random.split(key, episodes))
-
-    def step(carry, t):
-        states, alive, total, steps = carry
-        obs = states.obs
-        states = jax.vmap(env.step)(states, policy(obs))
-        total = total + alive * states.reward
-        steps = steps + alive
-        trace = (obs, alive)
-        alive = alive * (1.0 - states.done)
-        return (states, alive, total, steps), trace
-
-    zeros = jnp.zeros((episodes,))
-    (_, _, total, steps), (obs, alive) = jax.lax.scan(step, (states, zeros + 1.0, zeros, zeros), jnp.arange(length))
-    return total, steps, obs[:keep], alive[:keep]
-
-
 def fidelity(name: str, physics: dict | None, args) -> dict:
     env = make_brax_env(name, "mjx", physics)
     policy, meta = jax_policy(os.path.join(EXPERT_DIR, f"{name}.npz"))
-    fn = jax.jit(lambda k: expert_rollout(env, policy, k, args.episodes, args.episode_length, args.compare_steps))
+    fn = jax.jit(lambda k: episode_ends(env, lambda obs, _key: policy(obs), k, args.episodes, args.episode_length,
+                                        args.compare_steps))
     t0 = time.time()
-    returns, lengths, obs, alive = jax.device_get(fn(jax.random.PRNGKey(args.seed)))
+    out = jax.device_get(fn(jax.random.PRNGKey(args.seed)))
+    returns, lengths, obs, alive = (out[k] for k in ("returns", "lengths", "obs", "alive"))
     wall = time.time() - t0
     return {
         "expert_file": os.path.relpath(os.path.join(EXPERT_DIR, f"{name}.npz"), ROOT),

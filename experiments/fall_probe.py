@@ -77,6 +77,32 @@ def end_causes(ended_at: np.ndarray, z_end: np.ndarray, z_range: tuple[float, fl
             "above_healthy_z": int(above.sum()), "other": int((ended & ~below & ~above).sum())}
 
 
+def episode_ends(env, policy, key: jax.Array, episodes: int, length: int, keep: int = 0) -> dict:
+    """`episodes` episodes of `policy` (obs [E, o], key -> action [E, a]; step t's key is
+    fold_in(ACTION_KEY, t)) from the reset keys split from `key`, up to `length` steps. Returns
+    returns [E] (the true reward until termination), lengths [E] (steps taken, the ending one
+    included), ended_at [E] (the step of the termination, -1: none within `length`), torso_z_end [E]
+    (the torso's height there), obs [keep, E, o] (the observations acted on at steps 0 .. keep-1) and
+    alive [keep, E]. benchmarks/physics.py scores the experts with it."""
+
+    def step(carry, t):
+        states, alive, ended_at, z_end, total = carry
+        obs = states.obs
+        states = jax.vmap(env.step)(states, policy(obs, jax.random.fold_in(ACTION_KEY, t)))
+        now = (alive > 0) & (states.done > 0)
+        total = total + alive * states.reward
+        carry = (states, alive * (1.0 - states.done), jnp.where(now, t, ended_at),
+                 jnp.where(now, states.pipeline_state.x.pos[:, 0, 2], z_end), total)
+        return carry, (obs, alive)
+
+    zeros = jnp.zeros((episodes,))
+    carry = (jax.vmap(env.reset)(jax.random.split(key, episodes)), zeros + 1.0,
+             jnp.full((episodes,), -1, jnp.int32), zeros, zeros)
+    (_, _, ended_at, z_end, total), (obs, alive) = jax.lax.scan(step, carry, jnp.arange(length, dtype=jnp.int32))
+    return {"returns": total, "lengths": jnp.sum(alive, axis=0), "ended_at": ended_at, "torso_z_end": z_end,
+            "obs": obs[:keep], "alive": alive[:keep]}
+
+
 def policy_ends(env_name: str, physics: dict | None, policy_file: str, episodes: int, steps: int) -> dict:
     """How the deterministic episodes of an exported policy (or, `policy_file` "random", of uniform
     actions) end under `physics` (the module's docstring)."""
@@ -92,22 +118,8 @@ def policy_ends(env_name: str, physics: dict | None, policy_file: str, episodes:
         def policy(obs, key):
             return deterministic(obs)
 
-    def run(key):
-        def step(carry, t):
-            states, alive, ended_at, z_end, total = carry
-            states = jax.vmap(env.step)(states, policy(states.obs, jax.random.fold_in(ACTION_KEY, t)))
-            z = states.pipeline_state.x.pos[:, 0, 2]
-            now = (alive > 0) & (states.done > 0)
-            total = total + alive * states.reward
-            return (states, alive * (1.0 - states.done), jnp.where(now, t, ended_at), jnp.where(now, z, z_end),
-                    total), None
-
-        zeros = jnp.zeros((episodes,))
-        carry = (jax.vmap(env.reset)(jax.random.split(key, episodes)), zeros + 1.0,
-                 jnp.full((episodes,), -1, jnp.int32), zeros, zeros)
-        return jax.lax.scan(step, carry, jnp.arange(steps, dtype=jnp.int32))[0][2:]
-
-    ended_at, z_end, returns = (np.asarray(x) for x in jax.device_get(jax.jit(run)(jax.random.PRNGKey(0))))
+    out = jax.device_get(jax.jit(lambda k: episode_ends(env, policy, k, episodes, steps))(jax.random.PRNGKey(0)))
+    ended_at, z_end, returns = (np.asarray(out[k]) for k in ("ended_at", "torso_z_end", "returns"))
     z_range = getattr(env.unwrapped, "_healthy_z_range", None)
     return {"returns": [round(float(r), 1) for r in returns], "ended_at_step": ended_at.tolist(),
             "torso_z_at_end": [round(float(z), 3) if e >= 0 else None for e, z in zip(ended_at, z_end, strict=True)],
