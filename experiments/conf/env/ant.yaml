@@ -11,7 +11,10 @@ backend: mjx
 # floor, every episode 1000 steps; benchmarks/physics.py). Every body geom, as in Gym, costs the expert a
 # third (its legs meet the floor) at twice the cost per step. physics=brax: Brax's own, the feet only.
 # The imitation runs still learn to end their episodes, by a jump above the healthy height 1.0 (on Brax's
-# floor too); the standard rows stand longer here (docs/RESULTS.md, Ant).
+# floor too); the standard rows stand longer here (docs/RESULTS.md, Ant). obs_std_floor=0.3 (ours) keeps
+# the discriminator's logit off the clip and the critic targets positive, the episodes to the time limit,
+# ARC above standard in both pairs at 100k (2 seeds, docs/RESULTS.md); not yet the default: the table with
+# it is not yet run.
 physics:
   solver: newton
   iterations: 1
