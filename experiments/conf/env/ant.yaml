@@ -10,11 +10,8 @@ backend: mjx
 # ends the episode (experiments/fall_probe.py) and the expert keeps its walk (5162 against 5029 on Brax's
 # floor, every episode 1000 steps; benchmarks/physics.py). Every body geom, as in Gym, costs the expert a
 # third (its legs meet the floor) at twice the cost per step. physics=brax: Brax's own, the feet only.
-# The imitation runs still learn to end their episodes, by a jump above the healthy height 1.0 (on Brax's
-# floor too); the standard rows stand longer here (docs/RESULTS.md, Ant). obs_std_floor=0.3 (ours) keeps
-# the discriminator's logit off the clip and the critic targets positive, the episodes to the time limit,
-# ARC above standard in both pairs at 100k (2 seeds, docs/RESULTS.md); not yet the default: the table with
-# it is not yet run.
+# The imitation runs still learn to end their episodes there, by a jump above the healthy height 1.0 (on
+# Brax's floor too), unless the normaliser's std has a floor (below).
 physics:
   solver: newton
   iterations: 1
@@ -28,6 +25,13 @@ min_steps: 5000
 replay_size: 200000
 total_steps: 3000000
 expert_episodes: 1
+# obs_std_floor: OURS (the reference normalises by the imitated episode's raw std). The walk holds the
+# torso's height and orientation nearly still (std 0.015-0.063), so every state that is not the walk lies
+# many stds away, the discriminator's logit passes the clip, the reward is negative wherever the policy
+# goes and every row with a critic learns to end its episodes by a jump (ARC from 120k, standard from
+# 220k). With a floor of 0.3 the critic targets stay positive, the episodes run to the time limit and ARC
+# is above standard in both pairs (docs/RESULTS.md, Ant; the runs without it in its appendix).
+obs_std_floor: 0.3
 # The reference evaluates once per epoch of 100k env steps (configs/samples/agents/arc_ail.yml:75
 # num_steps_per_epoch, baselines/adv_smm.py:194-216). A chunk of 100 iterations holds 1000 steps per
 # env, one episode: the evaluation rides along the next chunk's acting (eval_along, arc_jax/acting.py).
@@ -35,7 +39,7 @@ eval_every: 100000
 eval_along: true
 # The reference code's Mujoco choices (Ankur-Deka/Actor-Residual-Critic, HEAD, configs/samples/agents/
 # arc_ail.yml, arc_ail_halfcheetah.yml, standard_ail*.yml; each setting labelled where it lives there),
-# except one that is ours because docs/RESULTS.md measured it better:
+# except one that is ours because docs/RESULTS.md measured it better (and obs_std_floor, above):
 # - disc_bn: none is OURS. The reference's Mujoco ARC discriminator has batch norm (adv_irl.disc use_bn: true,
 #   arc_ail.yml:96, set by its commit "use_bn config corrected") in training mode everywhere ("batch").
 #   With batch norm ("batch", two blocks, slope 0.2) ARC-GAIL on hopper reached the expert and then learned to
