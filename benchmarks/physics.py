@@ -44,17 +44,15 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-import yaml
 
 from arc_jax.bridge.mujoco_sim import body_geoms
 from arc_jax.export import jax_policy
 from envs.brax_tasks import make_brax_env, physics_of
 from envs.registry import BRAX_TASKS
-from experiments.fall_probe import episode_ends
+from experiments.fall_probe import env_file_physics, episode_ends
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXPERT_DIR = os.path.join(ROOT, "envs", "experts")
-CONF_ENV_DIR = os.path.join(ROOT, "experiments", "conf", "env")
 FIXED = {
     "brax": None,
     "ls4": {"ls_iterations": 4},
@@ -64,12 +62,6 @@ FIXED = {
 }
 DESCRIBED = {"env": "the env file's physics", "gym_floor": "the env file's, every body geom on the floor"}
 SETTINGS = (*FIXED, *DESCRIBED)
-
-
-def env_file_physics(name: str) -> dict | None:
-    """The `physics:` block of experiments/conf/env/<name>.yaml (None where it has none)."""
-    with open(os.path.join(CONF_ENV_DIR, f"{name}.yaml")) as f:
-        return yaml.safe_load(f).get("physics")
 
 
 def setting_physics(name: str, setting: str) -> dict | None:
