@@ -26,7 +26,9 @@ def act(parts: Parts, state: TrainState, random_actions: jax.Array, along=None):
     random_actions: a bool scalar, uniform actions instead of the policy's (warm-up). One fresh
     reset state per env is drawn per iteration (not per step, which would add a vectorised reset to
     every env step) and used by any env whose episode ends during the iteration. Returns the state and
-    {"train_return_sum", "train_episodes"} of the episodes that ended.
+    {"train_return_sum", "train_episodes", "train_terminals"} of the episodes that ended: their
+    returns' sum, their count, and how many of them ended by the env's termination (a stored
+    terminal) rather than at the time limit.
 
     along: (start, eval_key, active) when the evaluation rides along (`Parts.eval_rows` > 0). `start`
     (a bool scalar) begins its episodes with the current actor, from the starts
@@ -79,7 +81,7 @@ def act(parts: Parts, state: TrainState, random_actions: jax.Array, along=None):
         ended = (terminal > 0) | (episode_step >= parts.episode_length)
         transition = Transition(obs, action, reward, next_state.obs[:n], terminal)
         env_state = tree_where(jnp.concatenate([ended, never_reset]) if e else ended, fresh, next_state)
-        finished = (jnp.sum(jnp.where(ended, episode_return, 0.0)), jnp.sum(ended))
+        finished = (jnp.sum(jnp.where(ended, episode_return, 0.0)), jnp.sum(ended), jnp.sum(terminal > 0))
         episode_step = jnp.where(ended, 0, episode_step)
         episode_return = jnp.where(ended, 0.0, episode_return)
         if e:
@@ -87,13 +89,15 @@ def act(parts: Parts, state: TrainState, random_actions: jax.Array, along=None):
         return (env_state, episode_step, episode_return, evaluation), (transition, finished)
 
     carry = (env_state, episode_step, state.episode_return, evaluation)
-    carry, (transitions, (return_sum, count)) = jax.lax.scan(env_step, carry, jax.random.split(k_steps, n_steps))
+    carry, (transitions, (return_sum, count, terminals)) = jax.lax.scan(env_step, carry,
+                                                                         jax.random.split(k_steps, n_steps))
+    ended = {"train_return_sum": jnp.sum(return_sum), "train_episodes": jnp.sum(count),
+             "train_terminals": jnp.sum(terminals)}
     flat = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), transitions)
     acted = {"env_state": carry[0], "episode_step": carry[1], "episode_return": carry[2], "rng": rng,
              "env_steps": state.env_steps + cfg.train_every}
     if not e:
-        return state.replace(buffer=replay.add(state.buffer, flat), **acted), {
-            "train_return_sum": jnp.sum(return_sum), "train_episodes": jnp.sum(count)}
+        return state.replace(buffer=replay.add(state.buffer, flat), **acted), ended
     # Past the stop the training part is kept (the buffer by a branch: no copy of it), the rest stepped.
     buffer = jax.lax.cond(active, lambda b: replay.add(b, flat), lambda b: b, state.buffer)
     kept = {k: jax.tree_util.tree_map(lambda new, old: jnp.where(active, new, old), v, getattr(state, k))
@@ -101,7 +105,7 @@ def act(parts: Parts, state: TrainState, random_actions: jax.Array, along=None):
     training_rows = (jnp.arange(n + e) < n) & ~active
     env_state = tree_where(training_rows, state.env_state, carry[0])
     state = state.replace(buffer=buffer, env_state=env_state, eval_actor=eval_actor, **kept, **carry[3])
-    return state, {"train_return_sum": jnp.sum(return_sum), "train_episodes": jnp.sum(count)}
+    return state, ended
 
 
 def _evaluation_step(parts: Parts, evaluation: dict, reward: jax.Array, done: jax.Array) -> dict:

@@ -81,7 +81,8 @@ def run_chunk(parts: Parts, state: TrainState, first: jax.Array, stop: jax.Array
     """`schedule.chunk_iterations` iterations from `first`; those at or past `stop` do nothing.
 
     Returns the state and the chunk's summary: learning metrics averaged over the iterations that
-    learned, the ended episodes' count and mean return, and whether every parameter is finite.
+    learned, the ended episodes' count, mean return and how many ended by termination rather than
+    the time limit, and whether every parameter is finite.
     Where the evaluation rides along (`Parts.eval_rows`), every iteration acts, the training part
     only up to `stop`, and the summary's `eval_returns` [eval_rows] are the true returns of the
     deterministic policy of the state at `first` over episodes started with `eval_key` (those of
@@ -107,11 +108,13 @@ def run_chunk(parts: Parts, state: TrainState, first: jax.Array, stop: jax.Array
     learned, active = metrics.pop("learned"), metrics.pop("active")
     episodes = metrics.pop("train_episodes", None)
     return_sum = metrics.pop("train_return_sum", None)
+    terminals = metrics.pop("train_terminals", None)
     # Means over the iterations that learned (all of them for BC); nothing learned: 0.
     summary = {k: jnp.sum(v * learned) / jnp.maximum(jnp.sum(learned), 1.0) for k, v in metrics.items()}
     if episodes is not None:
         summary["train_episodes"] = jnp.sum(episodes * active)
         summary["train_return"] = jnp.sum(return_sum * active) / jnp.maximum(summary["train_episodes"], 1)
+        summary["train_terminals"] = jnp.sum(terminals * active)
     leaves = jax.tree_util.tree_leaves((state.agent, state.disc))
     finite = [jnp.all(jnp.isfinite(x)) for x in leaves if jnp.issubdtype(x.dtype, jnp.floating)]
     summary["finite"] = jnp.all(jnp.stack(finite))

@@ -252,7 +252,7 @@ def test_trainer_stores_time_limit_ends_as_not_done(driving_spec):
                       episode_length=length, replay_size=num_envs * per_env, batch_size=num_envs * per_env,
                       hidden=(8, 8))
     trainer = Trainer(driving_spec, cfg)
-    state, _ = trainer.chunk(trainer.init([0]), 0, 1)  # the warm-up iteration
+    state, metrics = trainer.chunk(trainer.init([0]), 0, 1)  # the warm-up iteration
     data = jax.device_get(state.buffer.data)
     # The buffer rows are step-major: row t * num_envs + e is env e's t-th step.
     shaped = lambda x: np.asarray(x)[0].reshape(per_env, num_envs, *np.shape(x)[2:])
@@ -273,6 +273,9 @@ def test_trainer_stores_time_limit_ends_as_not_done(driving_spec):
             elif t + 1 < per_env:
                 assert obs[t + 1, e] == next_obs[t, e]  # the episode went on
     assert terminal_ends > 0 and time_limit_ends > 0, (terminal_ends, time_limit_ends)
+    # The chunk's counts tell the two kinds of end apart.
+    assert int(metrics["train_terminals"][0]) == terminal_ends
+    assert int(metrics["train_episodes"][0]) == terminal_ends + time_limit_ends
 
 
 def test_trainer_ignoring_terminations_steps_on_to_the_time_limit(driving_spec):
@@ -283,11 +286,13 @@ def test_trainer_ignoring_terminations_steps_on_to_the_time_limit(driving_spec):
                       episode_length=length, replay_size=num_envs * per_env, batch_size=num_envs * per_env,
                       hidden=(8, 8), train_terminations=False)
     trainer = Trainer(driving_spec, cfg)
-    state, _ = trainer.chunk(trainer.init([0]), 0, 1)
+    state, metrics = trainer.chunk(trainer.init([0]), 0, 1)
     data = jax.device_get(state.buffer.data)
     shaped = lambda x: np.asarray(x)[0].reshape(per_env, num_envs, *np.shape(x)[2:])
     obs, next_obs, done = shaped(data.obs)[..., 0], shaped(data.next_obs)[..., 0], shaped(data.done)
     assert (done == 0).all()
+    assert int(metrics["train_terminals"][0]) == 0  # every end is the time limit
+    assert int(metrics["train_episodes"][0]) == num_envs * (per_env // length)
     assert (next_obs >= driving1d.GOAL).any()  # terminations happened, and were stepped through
     for t in range(per_env - 1):
         if (t + 1) % length == 0:
