@@ -91,13 +91,13 @@ def act(parts: Parts, state: TrainState, random_actions: jax.Array, along=None):
     carry = (env_state, episode_step, state.episode_return, evaluation)
     carry, (transitions, (return_sum, count, terminals)) = jax.lax.scan(env_step, carry,
                                                                          jax.random.split(k_steps, n_steps))
-    ended = {"train_return_sum": jnp.sum(return_sum), "train_episodes": jnp.sum(count),
-             "train_terminals": jnp.sum(terminals)}
+    ends = {"train_return_sum": jnp.sum(return_sum), "train_episodes": jnp.sum(count),
+            "train_terminals": jnp.sum(terminals)}
     flat = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), transitions)
     acted = {"env_state": carry[0], "episode_step": carry[1], "episode_return": carry[2], "rng": rng,
              "env_steps": state.env_steps + cfg.train_every}
     if not e:
-        return state.replace(buffer=replay.add(state.buffer, flat), **acted), ended
+        return state.replace(buffer=replay.add(state.buffer, flat), **acted), ends
     # Past the stop the training part is kept (the buffer by a branch: no copy of it), the rest stepped.
     buffer = jax.lax.cond(active, lambda b: replay.add(b, flat), lambda b: b, state.buffer)
     kept = {k: jax.tree_util.tree_map(lambda new, old: jnp.where(active, new, old), v, getattr(state, k))
@@ -105,7 +105,7 @@ def act(parts: Parts, state: TrainState, random_actions: jax.Array, along=None):
     training_rows = (jnp.arange(n + e) < n) & ~active
     env_state = tree_where(training_rows, state.env_state, carry[0])
     state = state.replace(buffer=buffer, env_state=env_state, eval_actor=eval_actor, **kept, **carry[3])
-    return state, ended
+    return state, ends
 
 
 def _evaluation_step(parts: Parts, evaluation: dict, reward: jax.Array, done: jax.Array) -> dict:
