@@ -49,7 +49,8 @@ from arc_jax.bridge.mujoco_sim import body_geoms
 from arc_jax.export import jax_policy
 from envs.brax_tasks import make_brax_env, physics_of
 from envs.registry import BRAX_TASKS
-from experiments.fall_probe import env_file_physics, episode_ends
+from experiments.fall_probe import episode_ends
+from experiments.replay_mujoco import env_physics
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 EXPERT_DIR = os.path.join(ROOT, "envs", "experts")
@@ -67,8 +68,8 @@ SETTINGS = (*FIXED, *DESCRIBED)
 def setting_physics(name: str, setting: str) -> dict | None:
     if setting == "gym_floor":  # the env file's, with every body geom on the floor (as Gym's xmls have it)
         body = body_geoms(make_brax_env(name, "mjx").unwrapped.sys.mj_model)
-        return {**(env_file_physics(name) or {}), "floor_geoms": list(body)}
-    return env_file_physics(name) if setting == "env" else FIXED[setting]
+        return {**(env_physics(name) or {}), "floor_geoms": list(body)}
+    return env_physics(name) if setting == "env" else FIXED[setting]
 
 
 def fidelity(name: str, physics: dict | None, args) -> dict:

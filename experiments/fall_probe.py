@@ -29,22 +29,15 @@ import sys
 import jax
 import jax.numpy as jnp
 import numpy as np
-import yaml
 from omegaconf import OmegaConf
 
 from envs.registry import make_env
 from envs.spec import BRAX_TASKS
+from experiments.replay_mujoco import env_physics
 
 AMPLITUDES = (0.0, 0.1, 0.3, 0.5, 1.0)
 RANDOM = "random"  # policy=random: uniform actions, step t's from fold_in(ACTION_KEY, t)
 ACTION_KEY = jax.random.PRNGKey(1)
-ENV_FILES = os.path.join(os.path.dirname(__file__), "conf", "env")
-
-
-def env_file_physics(name: str) -> dict | None:
-    """The `physics:` block of experiments/conf/env/<name>.yaml (None where it has none)."""
-    with open(os.path.join(ENV_FILES, f"{name}.yaml")) as f:
-        return yaml.safe_load(f).get("physics")
 
 
 def probe(env_name: str, physics: dict | None, steps: int) -> list[dict]:
@@ -146,7 +139,7 @@ def main(argv: list[str]) -> dict:
     if policy_file is not None and policy_file != RANDOM and not os.path.isfile(str(policy_file)):
         raise SystemExit(
             f"fall_probe: policy= must be an exported policy file (.npz) or {RANDOM!r}, not {policy_file!r}")
-    file_physics = env_file_physics(env_name)
+    file_physics = env_physics(env_name)
     steps = int(given.get("steps", 300 if policy_file is None else 1000))
     out = {"env": env_name, "steps": steps, "physics": {}}
     settings = (("brax", None), ("env", file_physics))

@@ -19,7 +19,7 @@ import pytest
 
 from arc_jax.export import jax_policy
 from arc_jax.runs import build_trainer, prepare
-from benchmarks.physics import EXPERT_DIR, env_file_physics
+from benchmarks.physics import EXPERT_DIR, env_physics
 from envs.brax_tasks import brax_physics, physics_of
 from envs.registry import BRAX_TASKS, make_env
 from experiments import run as run_cli
@@ -44,7 +44,7 @@ def test_brax_physics_is_braxs_own(name: str):
             own.opt.solver, own.opt.iterations, own.opt.ls_iterations, own.opt.disableflags)
         np.testing.assert_array_equal(sys.geom_contype, own.geom_contype)
         np.testing.assert_array_equal(sys.mj_model.geom_contype, own.mj_model.geom_contype)
-    default = env_file_physics(name)
+    default = env_physics(name)
     assert physics_of(make_env(name, physics=default).env) == resolved(name, default)
     assert run_cli.compose([f"env={name}"]).physics == default
     assert run_cli.compose([f"env={name}", "physics=brax"]).physics == "brax"  # make_env gets None
@@ -65,7 +65,7 @@ def test_run_json_names_its_physics(tmp_path):
         got = prepare(run_cli.compose(["algo=sac", f"run_dir={tmp_path / 'r'}", *argv]))[3]
         return got["physics"], got["physics_options"]
 
-    assert info("env=hopper") == (env_file_physics("hopper"), resolved("hopper", env_file_physics("hopper")))
+    assert info("env=hopper") == (env_physics("hopper"), resolved("hopper", env_physics("hopper")))
     assert info("env=ant")[1]["floor_geoms"] == sorted([*ANT_FEET, "torso_geom"])
     assert info("env=hopper", "physics=brax") == ("brax", brax_physics("hopper"))
     assert info("env=hopper", "env.physics.ls_iterations=8")[1]["ls_iterations"] == 8
@@ -97,9 +97,9 @@ def test_resume_keeps_the_runs_physics(tmp_path):
     with pytest.raises(run_cli.UsageError, match="physics"):  # given, it must agree with the run's
         run_cli.compose([f"run_dir={tmp_path}", "resume=true", "physics=env"])
     (tmp_path / "run.json").write_text(json.dumps(info))
-    assert run_cli.compose([f"run_dir={tmp_path}", "resume=true"]).physics == env_file_physics("hopper")
+    assert run_cli.compose([f"run_dir={tmp_path}", "resume=true"]).physics == env_physics("hopper")
     assert physics_of(build_trainer(old)[0].env) == brax_physics("hopper")
-    assert physics_of(build_trainer(info)[0].env) == resolved("hopper", env_file_physics("hopper"))
+    assert physics_of(build_trainer(info)[0].env) == resolved("hopper", env_physics("hopper"))
 
 
 def _expert_trajectory(physics: dict | None) -> np.ndarray:
@@ -121,7 +121,7 @@ def _expert_trajectory(physics: dict | None) -> np.ndarray:
 def test_default_physics_keeps_the_experts_trajectory():
     """Under the env file's solver options (line search capped) the shipped hopper expert follows
     Brax's own physics' trajectory to round-off (measured: benchmarks/physics.py)."""
-    fast, own = _expert_trajectory(env_file_physics("hopper")), _expert_trajectory(None)
+    fast, own = _expert_trajectory(env_physics("hopper")), _expert_trajectory(None)
     assert np.abs(own).max() > 1.0  # it moves
     np.testing.assert_allclose(fast, own, rtol=0, atol=1e-4)
     assert jnp.isfinite(fast).all()
@@ -146,9 +146,9 @@ def test_the_ants_torso_on_the_floor_survives_a_fold():
     """Brax's ant touches the floor with its feet only: folded, its torso sinks below the healthy
     height 0.2 and the episode ends. The env file's floor holds the torso too (as Gym's Ant-v2 holds
     every geom): it comes to rest on the floor at its radius, 0.25, and the episode goes on."""
-    assert env_file_physics("ant")["floor_geoms"] == sorted([*ANT_FEET, "torso_geom"])
+    assert env_physics("ant")["floor_geoms"] == sorted([*ANT_FEET, "torso_geom"])
     z_brax, done_brax = _fold_heights(None)
-    z_env, done_env = _fold_heights(env_file_physics("ant"))
+    z_env, done_env = _fold_heights(env_physics("ant"))
     assert done_brax.any() and z_brax[np.argmax(done_brax > 0)] < 0.2
     assert not done_env.any()
     assert 0.23 < z_env.min() < 0.27
@@ -175,7 +175,7 @@ def test_uniform_random_actions_leave_the_ant_by_a_jump():
     8 episodes of 60 steps see some of it, and none sinks below 0.2 (zero actions: none ends)."""
     from experiments import fall_probe
 
-    got = fall_probe.policy_ends("ant", env_file_physics("ant"), fall_probe.RANDOM, episodes=8, steps=60)
+    got = fall_probe.policy_ends("ant", env_physics("ant"), fall_probe.RANDOM, episodes=8, steps=60)
     ends = got["ends"]
     assert sum(ends.values()) == 8 and ends["below_healthy_z"] == 0 and ends["above_healthy_z"] >= 1
     assert len(set(got["returns"])) == 8
