@@ -78,10 +78,11 @@ def act(parts: Parts, state: TrainState, random_actions: jax.Array, along=None):
         episode_step = episode_step + 1
         episode_return = episode_return + reward
         # A time-limit end is not a terminal: it is stored with done = 0 and only resets.
-        ended = (terminal > 0) | (episode_step >= parts.episode_length)
+        terminated = terminal > 0
+        ended = terminated | (episode_step >= parts.episode_length)
         transition = Transition(obs, action, reward, next_state.obs[:n], terminal)
         env_state = tree_where(jnp.concatenate([ended, never_reset]) if e else ended, fresh, next_state)
-        finished = (jnp.sum(jnp.where(ended, episode_return, 0.0)), jnp.sum(ended), jnp.sum(terminal > 0))
+        finished = (jnp.sum(jnp.where(ended, episode_return, 0.0)), jnp.sum(ended), jnp.sum(terminated))
         episode_step = jnp.where(ended, 0, episode_step)
         episode_return = jnp.where(ended, 0.0, episode_return)
         if e:
