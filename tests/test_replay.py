@@ -8,7 +8,6 @@ import re
 
 import numpy as np
 import pytest
-import yaml
 from nojax import TRAINING_STACK, run_without
 
 from arc_jax.bridge.mujoco_sim import ASSETS, TASKS, MujocoTask
@@ -19,8 +18,10 @@ HOPPER = os.path.join(ROOT, "envs", "experts", "hopper.npz")
 
 
 def env_physics(name: str) -> dict:
-    with open(os.path.join(ROOT, "experiments", "conf", "env", f"{name}.yaml")) as f:
-        return yaml.safe_load(f)["physics"]
+    """The env file's physics block (replay_mujoco's reader); every Mujoco env file has one."""
+    physics = replay_mujoco.env_physics(name)
+    assert physics, f"experiments/conf/env/{name}.yaml has no physics block"
+    return physics
 
 
 def test_replay_runs_where_jax_cannot_be_imported() -> None:
