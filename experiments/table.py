@@ -47,6 +47,9 @@ def main(argv: list[str] | None = None) -> int:
         if not argv:
             print(USAGE, file=sys.stderr)
             return 2
+        unknown = [a for a in argv if a.startswith("--")]
+        if unknown:
+            raise ValueError(f"unknown option {unknown[0]}; valid: --out FILE, --curves FILE.png, --last K")
         results = [load_results(run_dir) for run_dir in argv]
         by_env: dict[str, list[dict]] = {}
         for r in results:

@@ -399,6 +399,9 @@ def test_table_last_k_averages_each_seeds_last_evaluations(tmp_path, capsys):
     for bad in ("0", "two"):
         assert table_cli.main([first, "--last", bad]) == 2
         assert "--last needs" in capsys.readouterr().err
+    assert table_cli.main([first, "--help"]) == 2  # an unknown option names the valid ones, read no run
+    valid = "valid: --out FILE, --curves FILE.png, --last K"
+    assert capsys.readouterr().err.strip() == f"error: unknown option --help; {valid}"
 
 
 SPEC_TOTAL_STEPS = {"hopper": 1_000_000, "ant": 3_000_000, "halfcheetah": 3_000_000, "walker2d": 5_000_000,
