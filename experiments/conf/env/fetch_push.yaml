@@ -10,8 +10,8 @@ total_steps: 25000
 expert_episodes: 64
 normalise_obs: false      # the reference's (arc_ail_robot.yml adv_irl.normalize: false); SPEC section 4 normalises on the Mujoco tasks only
 eval_every: 2500
-# The reference code's choices that the Fetch tables were measured without, pinned here as they
-# ran, each labelled as ours or the reference's (Ankur-Deka/Actor-Residual-Critic, HEAD; its Fetch
+# The reference code's choices that the Fetch tables' ARC rows were measured without, pinned here as
+# they ran, each labelled as ours or the reference's (Ankur-Deka/Actor-Residual-Critic, HEAD; its Fetch
 # configs are configs/samples/agents/arc_ail_robot.yml and standard_ail_robot.yml):
 # the first four of ours below against the reference's four, on this task, 2 seeds: ours better for ARC
 # (-2.05 and -2.18 against -3.18 and -2.50), level for the standard rows (docs/RESULTS.md, FetchPush).
@@ -22,3 +22,9 @@ disc_leaky_slope: 0.2     # ours; the reference's LeakyReLU is PyTorch's default
 gp_logit: raw             # ours; the reference's penalty differentiates the clipped logit (clamp in discrim.py:110-111)
 disc_bn: running          # ours, measured better than the reference's batch mode (docs/RESULTS.md, "FetchPush, 25k env steps, three seeds: the discriminator's batch norm")
 bc_style: mean            # ours (the Fetch tables have no BC row)
+# The standard rows (their MLP discriminator has no residual blocks, so of the four only the warm-up
+# and the penalty apply) take the reference's two: ours were level with them, not better, 2 seeds
+# (f-MAX-RKL and GAIL -4.26 and -5.46 against the reference's -4.75 and -5.54), and with the reference's
+# the 5-seed table's -4.82 and -5.68 against ours, -4.49 and -5.60, within one std (docs/RESULTS.md, FetchPush).
+family_overrides:
+  standard: {random_warmup: false, gp_logit: clipped}

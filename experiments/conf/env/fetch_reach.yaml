@@ -10,8 +10,8 @@ total_steps: 25000
 expert_episodes: 64
 normalise_obs: false      # the reference's (arc_ail_robot.yml adv_irl.normalize: false); SPEC section 4 normalises on the Mujoco tasks only
 eval_every: 2500
-# The reference code's choices that the Fetch tables were measured without, pinned here as they
-# ran, each labelled as ours or the reference's (Ankur-Deka/Actor-Residual-Critic, HEAD; its Fetch
+# The reference code's choices that the Fetch tables' ARC rows were measured without, pinned here as
+# they ran, each labelled as ours or the reference's (Ankur-Deka/Actor-Residual-Critic, HEAD; its Fetch
 # configs are configs/samples/agents/arc_ail_robot.yml and standard_ail_robot.yml):
 # the first four of ours below against the reference's four, on this task, 2 seeds: ours better for ARC
 # (-0.86 and -0.96 against -1.77 and -1.77), level for the standard rows (docs/RESULTS.md, FetchReach).
@@ -22,3 +22,9 @@ disc_leaky_slope: 0.2     # ours; the reference's LeakyReLU is PyTorch's default
 gp_logit: raw             # ours; the reference's penalty differentiates the clipped logit (clamp in discrim.py:110-111)
 disc_bn: running          # ours, measured better than the reference's batch mode (docs/RESULTS.md, "FetchPush, 25k env steps, three seeds: the discriminator's batch norm")
 bc_style: mean            # ours (the Fetch tables have no BC row)
+# The standard rows (their MLP discriminator has no residual blocks, so of the four only the warm-up
+# and the penalty apply) take the reference's two: ours were level with them, not better, 2 seeds
+# (f-MAX-RKL and GAIL -2.13 and -2.94 against the reference's -2.06 and -2.95), and with the reference's
+# the 5-seed table's -2.23 and -3.07 against ours, -2.27 and -3.07 (docs/RESULTS.md, FetchReach).
+family_overrides:
+  standard: {random_warmup: false, gp_logit: clipped}
