@@ -20,6 +20,7 @@ disc_hidden: [128, 128]   # the reference's: width 128 (hid_dim); the MLP discri
 disc_blocks: null         # ours: one residual block per disc_hidden entry, two; the reference's num_layer_blocks: 2 builds one (baselines/discrim.py:95)
 disc_leaky_slope: 0.2     # ours; the reference's LeakyReLU is PyTorch's default slope, 0.01
 gp_logit: raw             # ours; the reference's penalty differentiates the clipped logit (clamp in discrim.py:110-111)
+                          # (ARC-GAIL with the reference's penalty alone is level with ours, -0.98 against -0.96, 2 seeds; docs/RESULTS.md, FetchReach)
 disc_bn: running          # ours, measured better than the reference's batch mode (docs/RESULTS.md, "FetchPush, 25k env steps, three seeds: the discriminator's batch norm")
 bc_style: mean            # ours (the Fetch tables have no BC row)
 # The standard rows (their MLP discriminator has no residual blocks, so of the four only the warm-up
