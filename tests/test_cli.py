@@ -438,10 +438,10 @@ def test_default_configs_are_the_specs_settings(env):
         else:
             expected = ((128,), 1, "none", 0.01) if mujoco else ((128, 128), None, "running", 0.2)
             assert (cfg.disc_hidden, cfg.disc_blocks, cfg.disc_bn, cfg.disc_leaky_slope) == expected, (env, algo)
-        # The reference's penalty on the clipped logit and policy warm-up on Mujoco and for Fetch's standard
-        # rows; ours for Fetch's ARC and Naive-Diff rows (measured better for ARC, docs/RESULTS.md).
-        reference = mujoco or family == "standard"
-        assert (cfg.gp_logit, cfg.random_warmup) == (("clipped", False) if reference else ("raw", True)), (env, algo)
+        # The reference's penalty on the clipped logit everywhere (on Fetch ours was level, not better), and its
+        # policy warm-up on Mujoco and for Fetch's standard rows; ours, random, for Fetch's ARC and Naive-Diff rows.
+        assert cfg.gp_logit == "clipped", (env, algo)
+        assert cfg.random_warmup == (not mujoco and family != "standard"), (env, algo)
         if mujoco:
             assert cfg.episode_length == 1000
     bc = run_cli.compose([f"env={env}", "algo=bc"]).config
