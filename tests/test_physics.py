@@ -19,10 +19,11 @@ import pytest
 
 from arc_jax.export import jax_policy
 from arc_jax.runs import build_trainer, prepare
-from benchmarks.physics import EXPERT_DIR, env_physics
+from benchmarks.physics import EXPERT_DIR
 from envs.brax_tasks import brax_physics, physics_of
 from envs.registry import BRAX_TASKS, make_env
 from experiments import run as run_cli
+from experiments.replay_mujoco import env_physics
 
 STEPS = 100
 ANT_FEET = ["fourth_foot_geom", "left_foot_geom", "right_foot_geom", "third_foot_geom"]
