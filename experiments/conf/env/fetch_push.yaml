@@ -13,7 +13,7 @@ eval_every: 2500
 # The reference code's choices, each labelled as ours or the reference's (Ankur-Deka/Actor-Residual-Critic,
 # HEAD; its Fetch configs are configs/samples/agents/arc_ail_robot.yml and standard_ail_robot.yml). The
 # Fetch tables' ARC rows ran with the penalty on the unclipped logit (gp_logit=raw, ours then):
-# the first four of ours below against the reference's four, on this task, 2 seeds: ours better for ARC
+# ours (the three marked ours below, with that penalty) against the reference's four, on this task, 2 seeds: better for ARC
 # (-2.05 and -2.18 against -3.18 and -2.50), level for the standard rows (docs/RESULTS.md, FetchPush).
 random_warmup: true       # ours: uniform random actions until min_steps; the reference acts with the policy (baselines/adv_smm.py:196)
 disc_hidden: [128, 128]   # the reference's: width 128 (hid_dim); the MLP discriminator's two layers of 128
