@@ -268,9 +268,13 @@ class Trainer:
         return state, metrics
 
     # -- evaluation ---------------------------------------------------------------------------
+    def deterministic_policy(self, state: TrainState):
+        """The evaluated policy of one member's state: the actor's deterministic action on observations
+        normalised by that state's statistics."""
+        return lambda obs: self.agent.act_deterministic(state.agent.actor_params, normalise(state, obs))
+
     def _evaluate_one(self, state: TrainState, key: jax.Array):
-        policy = lambda obs: self.agent.act_deterministic(state.agent.actor_params, normalise(state, obs))
-        return rollout(self.env, policy, key, self.cfg.eval_episodes, self.episode_length)
+        return rollout(self.env, self.deterministic_policy(state), key, self.cfg.eval_episodes, self.episode_length)
 
     def evaluate(self, state: TrainState, key: jax.Array) -> dict[str, np.ndarray]:
         """Deterministic policy, fresh episodes, true return. Returns returns [S, E] and traces [S, T, ...]."""

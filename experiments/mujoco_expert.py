@@ -86,23 +86,19 @@ def export_expert(
         raise ValueError(f"{run_dir} is a {info['algo']!r} run; experts are exported from 'sac' runs")
     T = trainer.episode_length
 
-    def det_policy(params):
-        actor, mean, std = params
-        return lambda obs: trainer.agent.act_deterministic(actor, (obs - mean) / std)
-
     state = loaded.state
-    per_seed_params = (state.agent.actor_params, state.obs_mean, state.obs_std)
-    score_fn = jax.jit(jax.vmap(lambda params, k: rollout(trainer.env, det_policy(params), k, 20, T)["returns"],
+    score_fn = jax.jit(jax.vmap(lambda s, k: rollout(trainer.env, trainer.deterministic_policy(s), k, 20, T)["returns"],
                                 in_axes=(0, None)))
-    scores = np.asarray(score_fn(per_seed_params, jax.random.PRNGKey(2024)))  # [seeds, 20]
+    scores = np.asarray(score_fn(state, jax.random.PRNGKey(2024)))  # [seeds, 20]
     best = int(np.argmax(scores.mean(axis=1)))
     score = scores[best]
-    actor, mean, std = jax.tree_util.tree_map(lambda x: x[best], per_seed_params)
+    chosen = jax.tree_util.tree_map(lambda x: x[best], state)
 
     if stochastic_demos:  # the paper imitates trajectories of the expert's stochastic policy
-        policy = lambda obs, k: trainer.agent.act(actor, (obs - mean) / std, k)
+        policy = lambda obs, k: trainer.agent.act(chosen.agent.actor_params, trainer.normalise(chosen, obs), k)
     else:
-        policy = lambda obs, k: det_policy((actor, mean, std))(obs)
+        deterministic = trainer.deterministic_policy(chosen)
+        policy = lambda obs, k: deterministic(obs)
     demos = record_best_first(trainer.env, policy, episodes, T)
     history = loaded.meta["history"]
     env_steps = history[-1]["env_steps"] if history else 0
