@@ -38,29 +38,30 @@ from experiments.replay_mujoco import env_physics
 AMPLITUDES = (0.0, 0.1, 0.3, 0.5, 1.0)
 RANDOM = "random"  # policy=random: uniform actions, step t's from fold_in(ACTION_KEY, t)
 ACTION_KEY = jax.random.PRNGKey(1)
+START_KEY = jax.random.PRNGKey(1)  # the open loop's one start
+
+
+def open_loop(env, amplitude, steps: int, key: jax.Array = START_KEY):
+    """The torso's height and done, [steps] each, after every step of the periodic action
+    a_j(t) = amplitude * sin(t + 1.3 j) from the reset of `key`."""
+
+    def step(state, t):
+        state = env.step(state, amplitude * jnp.sin(t + 1.3 * jnp.arange(env.action_size)))
+        return state, (state.pipeline_state.x.pos[0, 2], state.done)
+
+    return jax.lax.scan(step, env.reset(key), jnp.arange(steps, dtype=jnp.float32))[1]
 
 
 def probe(env_name: str, physics: dict | None, steps: int) -> list[dict]:
     """One row per amplitude (see the module's docstring) under `physics` (None: Brax's own)."""
     env = make_env(env_name, physics=physics).env
-    size = env.action_size
-
-    def rollout(amplitude):
-        def step(carry, t):
-            state, alive, ended_at = carry
-            nxt = env.step(state, amplitude * jnp.sin(t + 1.3 * jnp.arange(size)))
-            ended_at = jnp.where((alive > 0) & (nxt.done > 0), t.astype(jnp.int32), ended_at)
-            return (nxt, alive * (1.0 - nxt.done), ended_at), nxt.pipeline_state.x.pos[0, 2]
-
-        carry = (env.reset(jax.random.PRNGKey(1)), 1.0, jnp.int32(-1))
-        (_, _, ended_at), heights = jax.lax.scan(step, carry, jnp.arange(steps, dtype=jnp.float32))
-        return ended_at, heights
-
-    ended, heights = jax.jit(jax.vmap(rollout))(jnp.asarray(AMPLITUDES, jnp.float32))
+    heights, dones = jax.device_get(
+        jax.jit(jax.vmap(lambda a: open_loop(env, a, steps)))(jnp.asarray(AMPLITUDES, jnp.float32)))
     rows = []
-    for amplitude, end, z in zip(AMPLITUDES, np.asarray(ended), np.asarray(heights), strict=True):
+    for amplitude, z, done in zip(AMPLITUDES, heights, dones, strict=True):
+        end = int(np.argmax(done > 0)) if (done > 0).any() else -1
         lived = z[: end + 1] if end >= 0 else z
-        rows.append({"amplitude": amplitude, "ended_at_step": int(end), "torso_z_min": round(float(lived.min()), 3),
+        rows.append({"amplitude": amplitude, "ended_at_step": end, "torso_z_min": round(float(lived.min()), 3),
                      "torso_z_max": round(float(lived.max()), 3), "torso_z_last": round(float(lived[-1]), 3)})
     return rows
 

@@ -129,18 +129,12 @@ def test_default_physics_keeps_the_experts_trajectory():
 
 
 def _fold_heights(physics: dict | None) -> tuple[np.ndarray, np.ndarray]:
-    """The ant's torso height and done over 30 steps of a folding open-loop action from one start:
-    a_j(t) = 0.3 sin(t + 1.3 j) (experiments/fall_probe.py; under Brax's floor it ends at step 24)."""
+    """The ant's torso height and done over 30 steps of fall_probe's folding open-loop action from its
+    start, a_j(t) = 0.3 sin(t + 1.3 j) (under Brax's floor it ends at step 24)."""
+    from experiments.fall_probe import open_loop
+
     env = make_env("ant", physics=physics).env
-
-    def run(key):
-        def step(state, t):
-            state = env.step(state, 0.3 * jnp.sin(t + 1.3 * jnp.arange(env.action_size)))
-            return state, (state.pipeline_state.x.pos[0, 2], state.done)
-
-        return jax.lax.scan(step, env.reset(key), jnp.arange(30, dtype=jnp.float32))[1]
-
-    return jax.device_get(jax.jit(run)(jax.random.PRNGKey(1)))
+    return jax.device_get(jax.jit(lambda: open_loop(env, 0.3, 30))())
 
 
 def test_the_ants_torso_on_the_floor_survives_a_fold():
