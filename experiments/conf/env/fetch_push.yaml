@@ -18,6 +18,7 @@ eval_every: 2500
 random_warmup: true       # ours: uniform random actions until min_steps; the reference acts with the policy (baselines/adv_smm.py:196)
 disc_hidden: [128, 128]   # the reference's: width 128 (hid_dim); the MLP discriminator's two layers of 128
 disc_blocks: null         # ours: one residual block per disc_hidden entry, two; the reference's num_layer_blocks: 2 builds one (baselines/discrim.py:95)
+                          # measured: the reference's one block alone takes FetchReach ARC-GAIL from -0.98 to -1.82 (seeds 0-1, docs/RESULTS.md)
 disc_leaky_slope: 0.2     # ours; the reference's LeakyReLU is PyTorch's default slope, 0.01
 gp_logit: clipped         # the reference's (clamp in discrim.py:110-111); ours, the unclipped logit, measured level, not better:
                           # FetchReach seeds 0-1, ARC-GAIL -0.98 and ARC-f-MAX-RKL -0.82 with it against -0.96 and -0.86;
