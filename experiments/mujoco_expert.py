@@ -86,7 +86,8 @@ def export_expert(
         raise ValueError(f"{run_dir} is a {info['algo']!r} run; experts are exported from 'sac' runs")
     T = trainer.episode_length
 
-    state = loaded.state
+    # The actor and the normaliser are all the policies read: the replay, envs and discriminator stay behind.
+    state = loaded.state.replace(buffer=None, env_state=None, disc=None)
     score_fn = jax.jit(jax.vmap(lambda s, k: rollout(trainer.env, trainer.deterministic_policy(s), k, 20, T)["returns"],
                                 in_axes=(0, None)))
     scores = np.asarray(score_fn(state, jax.random.PRNGKey(2024)))  # [seeds, 20]
