@@ -211,6 +211,9 @@ def train_group(group: list[RunSpec]) -> list[dict]:
     finished = runs.train_group(group)
     for run, f in zip(group, finished, strict=True):
         write_figures(run, f)
+    # Process 0 plots after the last collective; the others wait here, not at JAX's shutdown barrier,
+    # whose timeout (heartbeat_timeout_s) the plotting can outlast on a busy host.
+    distributed.barrier("figures-written")
     return [f.results for f in finished]
 
 
