@@ -430,18 +430,18 @@ def test_default_configs_are_the_specs_settings(env):
         assert cfg.total_steps == SPEC_TOTAL_STEPS[env] and cfg.expert_episodes == (1 if mujoco else 64)
         assert (cfg.batch_size, cfg.gamma, cfg.polyak, cfg.learn_alpha) == (256, 0.99, 0.995, False)
         assert cfg.normalise_obs == mujoco, (env, algo)  # the expert normaliser is for the Mujoco tasks
-        # The ResNet discriminator, with the reference's slope 0.01: on the Mujoco tasks its one residual
-        # block of 128, without its batch norm (ours, measured: the env files' comment); on Fetch two blocks
-        # and running statistics (ours, measured better: docs/RESULTS.md).
+        # The ResNet discriminator: on the Mujoco tasks the reference's one residual block of 128 with its
+        # slope 0.01, without its batch norm (ours, measured: the env files' comment); on Fetch today's two
+        # blocks, slope 0.2, running statistics, as the Fetch tables ran (docs/RESULTS.md).
         if family == "standard":
             assert (cfg.disc_hidden, cfg.disc_bn) == ((128, 128), "running"), (env, algo)
         else:
-            expected = ((128,), 1, "none", 0.01) if mujoco else ((128, 128), None, "running", 0.01)
+            expected = ((128,), 1, "none", 0.01) if mujoco else ((128, 128), None, "running", 0.2)
             assert (cfg.disc_hidden, cfg.disc_blocks, cfg.disc_bn, cfg.disc_leaky_slope) == expected, (env, algo)
-        # The reference's penalty on the clipped logit and its policy warm-up everywhere (on Fetch ours were
-        # level, not better).
+        # The reference's penalty on the clipped logit everywhere (on Fetch ours was level, not better), and its
+        # policy warm-up on Mujoco and for Fetch's standard rows; ours, random, for Fetch's ARC and Naive-Diff rows.
         assert cfg.gp_logit == "clipped", (env, algo)
-        assert cfg.random_warmup is False, (env, algo)
+        assert cfg.random_warmup == (not mujoco and family != "standard"), (env, algo)
         if mujoco:
             assert cfg.episode_length == 1000
     bc = run_cli.compose([f"env={env}", "algo=bc"]).config
