@@ -12,8 +12,8 @@ normalise_obs: false      # the reference's (arc_ail_robot.yml adv_irl.normalize
 eval_every: 2500
 # The reference code's choices, each labelled as ours or the reference's (Ankur-Deka/Actor-Residual-Critic,
 # HEAD; its Fetch configs are configs/samples/agents/arc_ail_robot.yml and standard_ail_robot.yml). The
-# FetchPush table's ARC rows ran with the penalty on the unclipped logit (gp_logit=raw, ours then).
-# Ours (the three marked ours below, with that penalty) against the reference's four, on this task, 2 seeds: better for ARC
+# FetchPush table runs at these settings.
+# Ours (the three marked ours below, with the penalty on the unclipped logit, ours then) against the reference's four, on this task, 2 seeds: better for ARC
 # (-2.05 and -2.18 against -3.18 and -2.50), level for the standard rows (docs/RESULTS.md, FetchPush).
 random_warmup: true       # ours: uniform random actions until min_steps; the reference acts with the policy (baselines/adv_smm.py:196)
                           # ours with disc_leaky_slope, measured better together: FetchReach, 5 seeds, over the last 5
