@@ -136,14 +136,24 @@ def export_state(
 
     info: the run's description (run.json: env, algo, seeds, config_hash); step: the checkpoint's.
     """
+    return export_member(out, trainer, state.agent.actor_params, state.obs_mean, state.obs_std, index, info, step,
+                         **provenance)
+
+
+def export_member(
+    out: str, trainer, actor_params: dict, obs_mean, obs_std, index: int, info: dict[str, Any], step: int,
+    **provenance: Any,
+) -> dict[str, Any]:
+    """Export row `index` of actor parameters and a normaliser with a leading [seeds] axis (a state's,
+    or the evaluated actor of `TrainState.eval_actor`) to `out`; returns the metadata."""
     seeds = [int(s) for s in info["seeds"]]
-    one = jax.tree_util.tree_map(lambda x: np.asarray(x[index]), state.agent.actor_params)
+    one = jax.tree_util.tree_map(lambda x: np.asarray(x[index]), actor_params)
     cfg = trainer.cfg
     return export_actor(
         out,
         one,
-        np.asarray(state.obs_mean[index]),
-        np.asarray(state.obs_std[index]),
+        np.asarray(obs_mean[index]),
+        np.asarray(obs_std[index]),
         activation=cfg.activation,
         env=info["env"],
         algo=info["algo"],

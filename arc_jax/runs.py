@@ -35,6 +35,7 @@ RUN_FILE = "run.json"
 RESULTS_FILE = "results.json"
 METRICS_FILE = "metrics.jsonl"
 RUN_KEYS = ("env", "algo", "seeds", "backend", "physics", "demo", "eval_seed")  # what a run is, beside its config
+POLICIES_DIR = "policies"  # keep_policies: step<env steps (BC: iteration)>_seed<seed>.npz, one per evaluation
 DEFAULT_EVAL_SEED = 12345  # what run.json files written before eval_seed was stored used
 
 
@@ -64,6 +65,8 @@ class RunSpec:
     tensorboard: bool = False
     eval_seed: int = DEFAULT_EVAL_SEED
     time_budget_s: float | None = None
+    # write each seed's evaluated policy at every evaluation (the numpy bridge's file, POLICIES_DIR)
+    keep_policies: bool = False
     # MJX solver options of a Mujoco task (a dict of envs.brax_tasks.PHYSICS_KEYS), "brax" (Brax's
     # own) or None (not an MJX task; a run.json from before the setting: Brax's own too)
     physics: Any = None
@@ -215,7 +218,7 @@ def resume_spec(given: RunSpec, explicit: Iterable[str]) -> RunSpec:
         physics=stored.get("physics", "brax" if stored.get("backend") == "mjx" else None),
         devices=given.devices, checkpoint_every=given.checkpoint_every, progress=given.progress,
         tensorboard=given.tensorboard, eval_seed=int(stored.get("eval_seed", given.eval_seed)),
-        time_budget_s=given.time_budget_s,
+        time_budget_s=given.time_budget_s, keep_policies=given.keep_policies,
     )
 
 
@@ -529,6 +532,7 @@ def _loop(members: list[_Member], trainer, state, started: float | None = None, 
                 _check_finite(m.take(metrics), m.run, trainer, iteration)
             if not along:
                 last_eval = distributed.evaluate(trainer, state, key_at(iteration))
+            policies = _evaluated_policies(members, trainer, state)
             # Stop at the first evaluation past the time budget; a later resume=true goes on.
             out_of_time = deadline is not None and time.time() > deadline
             out_of_time = distributed.any_process(out_of_time)  # one decision for every process
@@ -537,10 +541,10 @@ def _loop(members: list[_Member], trainer, state, started: float | None = None, 
                 record = _record(trainer, m.take(state.agent.steps), m.take(metrics), m.take(last_eval), iteration,
                                  wall(m))
                 if along:
-                    _log_pending(m, trainer, first_eval)
+                    _log_pending(m, trainer, first_eval, policies)
                     m.progress.pending = record
                 else:
-                    _log(m, trainer, record)
+                    _log(m, trainer, record, policies)
             if not (along and last):  # along, the last state is saved once its evaluation is in
                 _checkpoint(members, trainer, state, iteration, out_of_time)
             if members[0].progress.history:
@@ -552,10 +556,11 @@ def _loop(members: list[_Member], trainer, state, started: float | None = None, 
         if along and (members[0].progress.pending is not None or not chunks):
             state, last_eval = trainer.evaluate_along(state, iteration, key_at(iteration))
             last_eval = distributed.fetch(last_eval)
+            policies = _evaluated_policies(members, trainer, state)
             for m in members:
                 if m.progress.pending is not None:
                     m.progress.pending["wall_clock_s"] = wall(m)  # the run's end: its last evaluation included
-                    _log_pending(m, trainer, last_eval)
+                    _log_pending(m, trainer, last_eval, policies)
             if chunks:
                 _checkpoint(members, trainer, state, iteration, True)
     finally:
@@ -567,17 +572,40 @@ def _loop(members: list[_Member], trainer, state, started: float | None = None, 
     return state, iteration, last_eval
 
 
-def _log(m: _Member, trainer, record: dict) -> None:
+def _log(m: _Member, trainer, record: dict, policies: tuple | None = None) -> None:
+    """Append an evaluated record; with keep_policies, write the policies it evaluated too."""
     m.progress.history.append(record)
-    m.logger.log(record, record["env_steps"] if trainer.algo.learner != "bc" else record["iteration"])
+    point = record["env_steps"] if trainer.algo.learner != "bc" else record["iteration"]
+    m.logger.log(record, point)
+    if m.run.keep_policies and policies is not None and m.logger.active:
+        from arc_jax.export import export_member
+
+        actor, mean, std = m.take(policies)
+        folder = os.path.join(m.run.run_dir, POLICIES_DIR)
+        os.makedirs(folder, exist_ok=True)
+        for i, seed in enumerate(m.run.seeds):
+            export_member(os.path.join(folder, f"step{point:09d}_seed{seed}.npz"), trainer, actor, mean, std, i,
+                          m.info, point, iteration=record["iteration"], eval_return=record["eval_returns_per_seed"][i])
 
 
-def _log_pending(m: _Member, trainer, ev: dict) -> None:
+def _log_pending(m: _Member, trainer, ev: dict, policies: tuple | None = None) -> None:
     """The pending record, now that the evaluation of its state is in (none pending: the state a run
     starts from, or one whose record is logged already, is not logged again)."""
     if m.progress.pending is not None:
-        _log(m, trainer, _evaluated(m.progress.pending, m.take(ev)))
+        _log(m, trainer, _evaluated(m.progress.pending, m.take(ev)), policies)
         m.progress.pending = None
+
+
+def _evaluated_policies(members: list[_Member], trainer, state) -> tuple | None:
+    """(actor parameters, obs mean, obs std) of the policy the latest evaluation ran, on the host, every
+    member's rows; None unless a member keeps its policies. Along, that is the actor the last chunk
+    started with (`TrainState.eval_actor`), else the state's."""
+    if not any(m.run.keep_policies for m in members):
+        return None
+    from arc_jax import distributed
+
+    actor = state.eval_actor if trainer.evaluates_along else state.agent.actor_params
+    return distributed.fetch((actor, state.obs_mean, state.obs_std))  # a collective: every process calls it
 
 
 def _checkpoint(members: list[_Member], trainer, state, iteration: int, out_of_time: bool) -> None:

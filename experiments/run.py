@@ -41,7 +41,7 @@ __all__ = ["EXIT_BAD_INPUT", "EXIT_NOT_FINITE", "NotFiniteError", "RunSpec", "Us
 CONF_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "conf")
 HYDRA_KEYS = (
     "seeds", "run_dir", "resume", "demo", "backend", "physics", "devices", "checkpoint_every", "progress",
-    "tensorboard", "eval_seed", "time_budget_s", "env", "algo", "profile",
+    "tensorboard", "eval_seed", "time_budget_s", "keep_policies", "env", "algo", "profile",
 )
 QUICK_DEFAULT = ["profile=quick"]
 # physics=: "env" (the env file's `physics:` block of MJX solver options) or "brax" (Brax's own)
@@ -193,6 +193,7 @@ def compose(argv: list[str]) -> RunSpec:
         tensorboard=bool(raw["tensorboard"]),
         eval_seed=int(raw["eval_seed"]),
         time_budget_s=None if raw.get("time_budget_s") is None else float(raw["time_budget_s"]),
+        keep_policies=coerce("keep_policies", raw.get("keep_policies", False), False),
     )
     if stored is None:
         return run

@@ -93,13 +93,13 @@ def _same(a, b, keys=("iteration", "env_steps", "gradient_steps")):
 @pytest.fixture(scope="module")
 def along_run(tmp_path_factory):
     run_dir = tmp_path_factory.mktemp("along") / "run"
-    assert run_cli.main([*TOY, "eval_along=true", f"run_dir={run_dir}"]) == 0
+    assert run_cli.main([*TOY, "eval_along=true", "keep_policies=true", f"run_dir={run_dir}"]) == 0
     return run_dir
 
 
 def test_a_run_along_logs_what_a_run_apart_logs(along_run, tmp_path):
     apart = tmp_path / "apart"
-    assert run_cli.main([*TOY, "eval_along=false", f"run_dir={apart}"]) == 0
+    assert run_cli.main([*TOY, "eval_along=false", "keep_policies=true", f"run_dir={apart}"]) == 0
     res_apart, res_along = _same(apart, along_run)
     assert [r["iteration"] for r in _records(along_run)] == [6, 12, 18]
     assert (res_along["evaluation"], res_along["compiled_programs"]) == ("along", 2)
@@ -119,3 +119,34 @@ def test_resume_from_a_checkpoint_whose_record_waits_for_the_next_chunk(along_ru
     assert run_cli.main([f"run_dir={run_dir}", "resume=true", "progress=false"]) == 0
     _same(along_run, run_dir)
     assert checkpoint.all_steps(str(run_dir)) == [12, 18]
+
+
+@pytest.mark.parametrize("along", [True, False])
+def test_kept_policies_are_the_evaluated_actors(along_run, tmp_path, along):
+    """keep_policies: one policy file per evaluation and seed, holding the actor that evaluation ran
+    (along: the actor a chunk started with, not the one it ended with), as a checkpoint of that
+    iteration exports it."""
+    from arc_jax.bridge.policy import read_policy_file
+    from arc_jax.export import export_run
+
+    run_dir = along_run
+    if not along:
+        run_dir = tmp_path / "apart"
+        assert run_cli.main([*TOY, "eval_along=false", "keep_policies=true", f"run_dir={run_dir}"]) == 0
+    names = sorted(p.name for p in (run_dir / "policies").iterdir())
+    assert names == [f"step{s:09d}_seed{seed}.npz" for s in (300, 600, 900) for seed in (0, 1)]
+    records = {r["env_steps"]: r for r in _records(run_dir)}
+    layers = lambda path: [v for k, v in sorted(read_policy_file(str(path))[1].items())]
+    for iteration in checkpoint.all_steps(str(run_dir)):  # 12 and 18
+        steps = iteration * 50
+        for index, seed in enumerate((0, 1)):
+            kept = run_dir / "policies" / f"step{steps:09d}_seed{seed}.npz"
+            meta = read_policy_file(str(kept))[0]
+            assert (meta["step"], meta["iteration"], meta["seed"]) == (steps, iteration, seed)
+            assert meta["eval_return"] == records[steps]["eval_returns_per_seed"][index]
+            export_run(str(run_dir), str(tmp_path / "ckpt.npz"), seed_index=index, step=iteration)
+            for a, b in zip(layers(kept), layers(tmp_path / "ckpt.npz"), strict=True):
+                np.testing.assert_array_equal(a, b)
+    # Training moved the actor between evaluations, so the files tell the points apart.
+    first, last = (layers(run_dir / "policies" / f"step{s:09d}_seed0.npz") for s in (600, 900))
+    assert not all(np.array_equal(a, b) for a, b in zip(first, last, strict=True))

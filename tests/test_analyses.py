@@ -157,3 +157,27 @@ def test_theorem2_bound_and_gradient_error() -> None:
         assert row["max_value_error"] > 0.99 * eps
         np.testing.assert_allclose(row["grad_error_at_x0"], 2 * big_d, rtol=1e-4)
         assert row["grad_error_at_x0"] > big_d
+
+
+def test_falls_finds_each_seeds_fall_and_copies_the_policies_either_side(tmp_path, capsys) -> None:
+    from experiments import falls
+
+    run = tmp_path / "arc_gail"
+    (run / "policies").mkdir(parents=True)
+    (run / "run.json").write_text(json.dumps({"seeds": [3, 7], "expert_return_mean": 1000.0}))
+    returns = [[100.0, 120.0], [900.0, 880.0], [850.0, 300.0], [900.0, 910.0], [350.0, 890.0]]
+    with open(run / "metrics.jsonl", "w") as f:
+        for k, r in enumerate(returns):
+            f.write(json.dumps({"iteration": k + 1, "env_steps": 100 * (k + 1), "eval_returns_per_seed": r}) + "\n")
+            for seed in (3, 7):
+                (run / "policies" / f"step{100 * (k + 1):09d}_seed{seed}.npz").write_bytes(b"x")
+    found = falls.falls(str(run), drop=0.5)
+    # 880 -> 300 (seed 7, 580 > 500) and 900 -> 350 (seed 3, 550); 850 -> 300 is seed 7's only one
+    assert [(f["seed"], f["before_step"], f["step"]) for f in found] == [(7, 200, 300), (3, 400, 500)]
+    assert falls.falls(str(run), drop=0.6) == []
+    out = tmp_path / "out"
+    assert falls.main([str(run), "--out", str(out)]) == 0
+    assert sorted(p.name for p in (out / "arc_gail").iterdir()) == [
+        "step000000200_seed7.npz", "step000000300_seed7.npz", "step000000400_seed3.npz", "step000000500_seed3.npz"]
+    assert "2 fall(s)" in capsys.readouterr().out
+    assert falls.main([str(tmp_path / "nothing")]) == 2

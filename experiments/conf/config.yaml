@@ -19,3 +19,4 @@ progress: true
 tensorboard: true
 eval_seed: 12345
 time_budget_s: null    # stop at the first evaluation past this many seconds (resume later)
+keep_policies: false   # each seed's evaluated policy at every evaluation: <run_dir>/policies/step<N>_seed<S>.npz (numpy bridge)
