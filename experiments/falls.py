@@ -63,12 +63,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--drop", type=float, default=0.5)
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
-    for run_dir in args.runs:
+    found_of = {}
+    for run_dir in args.runs:  # every run read before anything is printed or copied
         if not os.path.exists(os.path.join(run_dir, "metrics.jsonl")):
             print(f"error: {run_dir} is not a run directory (no metrics.jsonl)", file=sys.stderr)
             return 2
-    for run_dir in args.runs:
-        found = falls(run_dir, args.drop)
+        try:
+            found_of[run_dir] = falls(run_dir, args.drop)
+        except (ValueError, KeyError, OSError) as e:
+            print(f"error: {run_dir}: {e}", file=sys.stderr)
+            return 2
+    for run_dir, found in found_of.items():
         name = os.path.basename(os.path.normpath(run_dir))
         print(f"{name}: {len(found)} fall(s) of more than {args.drop} x the expert's return")
         copied = 0

@@ -181,3 +181,6 @@ def test_falls_finds_each_seeds_fall_and_copies_the_policies_either_side(tmp_pat
         "step000000200_seed7.npz", "step000000300_seed7.npz", "step000000400_seed3.npz", "step000000500_seed3.npz"]
     assert "2 fall(s)" in capsys.readouterr().out
     assert falls.main([str(tmp_path / "nothing")]) == 2
+    (run / "run.json").write_text(json.dumps({"seeds": [3, 7]}))  # no expert return to measure a fall by
+    assert falls.main([str(run)]) == 2
+    assert "no expert_return_mean" in capsys.readouterr().err
