@@ -405,6 +405,8 @@ def _record(trainer, agent_steps, metrics: dict, ev: dict | None, iteration: int
         "gradient_steps": int(np.asarray(distributed.fetch(agent_steps))[0]),
         "wall_clock_s": wall,
         **{k: float(np.mean(v)) for k, v in metrics.items() if k != "finite"},
+        # the same per seed, in the run's order of seeds (a seed's train_return: its own episodes')
+        "per_seed": {k: np.asarray(v, np.float64).reshape(-1).tolist() for k, v in metrics.items() if k != "finite"},
     }
     return record if ev is None else _evaluated(record, ev)
 

@@ -107,6 +107,16 @@ def test_a_run_along_logs_what_a_run_apart_logs(along_run, tmp_path):
     assert res_along["completed"] and res_along["total_env_steps"] == 900
 
 
+def test_records_hold_each_seeds_metrics(along_run):
+    """`per_seed`: each metric of a record for every seed, whose mean is the record's own."""
+    for r in _records(along_run):
+        assert set(r["per_seed"]) >= {"train_return", "critic_loss", "entropy", "train_episodes"}
+        for key, values in r["per_seed"].items():
+            assert len(values) == 2, key
+            np.testing.assert_allclose(np.mean(values), r[key], rtol=1e-6, atol=1e-6, err_msg=key)
+    assert any(len(set(r["per_seed"]["critic_loss"])) == 2 for r in _records(along_run))  # the seeds differ
+
+
 def test_resume_from_a_checkpoint_whose_record_waits_for_the_next_chunk(along_run, tmp_path):
     run_dir = tmp_path / "run"
     shutil.copytree(along_run, run_dir)
