@@ -16,8 +16,10 @@ With `policy` (an exported policy file, `python -m experiments.export`): its det
 `episodes` episodes from the reset keys of seed 0 (benchmarks/physics.py's starts), under both physics.
 Per episode the step it ended at and the torso's height there; counted by how they ended: below the
 task's healthy torso height (a fold), above it (a jump), otherwise (another termination, e.g. hopper's
-angle) or not within `steps`. Shows which way out of an episode a policy has learned. `policy=random`:
-actions uniform in [-1, 1] instead (seed 0), the same starts: how easily the task is left at all.
+angle) or not within `steps`; and how many turned the torso over (its up axis below the horizon at
+some step: a halfcheetah on its back, which no termination ends). Shows which way out of an episode
+a policy has learned. `policy=random`: actions uniform in [-1, 1] instead (seed 0), the same starts:
+how easily the task is left at all.
 """
 
 from __future__ import annotations
@@ -78,30 +80,39 @@ def end_causes(ended_at: np.ndarray, z_end: np.ndarray, z_range: tuple[float, fl
             "above_healthy_z": int(above.sum()), "other": int((ended & ~below & ~above).sum())}
 
 
+def up_z(rot: jax.Array) -> jax.Array:
+    """The z component of a body's up axis from its orientation quaternion(s) [..., 4] (w, x, y, z):
+    1 upright, 0 on its side, -1 upside down."""
+    return 1.0 - 2.0 * (rot[..., 1] ** 2 + rot[..., 2] ** 2)
+
+
 def episode_ends(env, policy, key: jax.Array, episodes: int, length: int, keep: int = 0) -> dict:
     """`episodes` episodes of `policy` (obs [E, o], key -> action [E, a]; step t's key is
     fold_in(ACTION_KEY, t)) from the reset keys split from `key`, up to `length` steps. Returns
     returns [E] (the true reward until termination), lengths [E] (steps taken, the ending one
     included), ended_at [E] (the step of the termination, -1: none within `length`), torso_z_end [E]
-    (the torso's height there), obs [keep, E, o] (the observations acted on at steps 0 .. keep-1) and
+    (the torso's height there), torso_up_min [E] (the lowest `up_z` of the torso while the episode
+    lived: below 0, it was turned over), obs [keep, E, o] (the observations acted on at steps 0 .. keep-1) and
     alive [keep, E]. benchmarks/physics.py scores the experts with it."""
 
     def step(carry, t):
-        states, alive, ended_at, z_end, total = carry
+        states, alive, ended_at, z_end, total, up_min = carry
         obs = states.obs
         states = jax.vmap(env.step)(states, policy(obs, jax.random.fold_in(ACTION_KEY, t)))
         now = (alive > 0) & (states.done > 0)
         total = total + alive * states.reward
+        up_min = jnp.where(alive > 0, jnp.minimum(up_min, up_z(states.pipeline_state.x.rot[:, 0])), up_min)
         carry = (states, alive * (1.0 - states.done), jnp.where(now, t, ended_at),
-                 jnp.where(now, states.pipeline_state.x.pos[:, 0, 2], z_end), total)
+                 jnp.where(now, states.pipeline_state.x.pos[:, 0, 2], z_end), total, up_min)
         return carry, (obs, alive)
 
     zeros = jnp.zeros((episodes,))
     carry = (jax.vmap(env.reset)(jax.random.split(key, episodes)), zeros + 1.0,
-             jnp.full((episodes,), -1, jnp.int32), zeros, zeros)
-    (_, _, ended_at, z_end, total), (obs, alive) = jax.lax.scan(step, carry, jnp.arange(length, dtype=jnp.int32))
+             jnp.full((episodes,), -1, jnp.int32), zeros, zeros, zeros + 1.0)
+    (_, _, ended_at, z_end, total, up_min), (obs, alive) = jax.lax.scan(step, carry,
+                                                                         jnp.arange(length, dtype=jnp.int32))
     return {"returns": total, "lengths": jnp.sum(alive, axis=0), "ended_at": ended_at, "torso_z_end": z_end,
-            "obs": obs[:keep], "alive": alive[:keep]}
+            "torso_up_min": up_min, "obs": obs[:keep], "alive": alive[:keep]}
 
 
 def policy_ends(env_name: str, physics: dict | None, policy_file: str, episodes: int, steps: int) -> dict:
@@ -120,9 +131,11 @@ def policy_ends(env_name: str, physics: dict | None, policy_file: str, episodes:
             return deterministic(obs)
 
     out = jax.device_get(jax.jit(lambda k: episode_ends(env, policy, k, episodes, steps))(jax.random.PRNGKey(0)))
-    ended_at, z_end, returns = (np.asarray(out[k]) for k in ("ended_at", "torso_z_end", "returns"))
+    ended_at, z_end, returns, up_min = (np.asarray(out[k]) for k in ("ended_at", "torso_z_end", "returns",
+                                                                        "torso_up_min"))
     z_range = getattr(env.unwrapped, "_healthy_z_range", None)
     return {"returns": [round(float(r), 1) for r in returns], "ended_at_step": ended_at.tolist(),
+            "torso_up_min": [round(float(u), 3) for u in up_min], "turned_over": int((up_min < 0).sum()),
             "torso_z_at_end": [round(float(z), 3) if e >= 0 else None for e, z in zip(ended_at, z_end, strict=True)],
             "healthy_z_range": None if z_range is None else list(z_range),
             "ends": end_causes(ended_at, z_end, z_range)}
@@ -151,7 +164,7 @@ def main(argv: list[str]) -> dict:
             got = policy_ends(env_name, physics, policy_file, episodes, steps)
             out["physics"][name] = {"options": physics, **got}
             print(f"{env_name} physics={name} {os.path.basename(policy_file)}: return {np.mean(got['returns']):.1f}; "
-                  f"episodes {got['ends']}")
+                  f"episodes {got['ends']}; turned over {got['turned_over']} of {episodes}")
         return _write(out, given.get("out"))
     for name, physics in settings:
         rows = probe(env_name, physics, steps)

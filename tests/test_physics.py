@@ -174,3 +174,15 @@ def test_uniform_random_actions_leave_the_ant_by_a_jump():
     ends = got["ends"]
     assert sum(ends.values()) == 8 and ends["below_healthy_z"] == 0 and ends["above_healthy_z"] >= 1
     assert len(set(got["returns"])) == 8
+    assert len(got["torso_up_min"]) == 8 and all(-1.0 <= u <= 1.0 for u in got["torso_up_min"])
+    assert got["turned_over"] == sum(u < 0 for u in got["torso_up_min"])
+    assert min(got["torso_up_min"]) < 0.999  # the jumps tilt the torso
+
+
+def test_up_z_reads_a_torso_turned_over():
+    """fall_probe.up_z: upright 1, on its side 0, upside down -1, whatever the heading."""
+    from experiments import fall_probe
+
+    half = np.sqrt(0.5)
+    quats = jnp.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0], [half, 0, half, 0], [half, 0, 0, half], [0, 0, 1.0, 0]])
+    np.testing.assert_allclose(fall_probe.up_z(quats), [1.0, -1.0, 0.0, 1.0, -1.0], atol=1e-6)
