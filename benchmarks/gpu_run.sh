@@ -5,6 +5,8 @@
 # the library in .base/):
 #   run(command="STAGES='learner e2e' bash benchmarks/gpu_run.sh", carry=[".whl", ".base"], timeout_s=600)
 #   run(command="STAGES=table bash benchmarks/gpu_run.sh", carry=[".whl"], timeout_s=600)
+# What comes back: log.txt, falls_<env>.tgz (the suite stage) and, past 8 files, the rest packed in
+# results.tgz (tar xzf results.tgz).
 # Optional environment: BUDGET_S (default 540 s of stages), STAGES (names below). A stage whose
 # estimate no longer fits is skipped and said so. JAX_COMPILATION_CACHE_DIR=runs/.jax_cache keeps the
 # compiled programs for a later call on the same machine (a resumed run; its compile_s then drops).
@@ -111,7 +113,7 @@ stage suite 150 python3 -m experiments.suite env="$SUITE_ENV" algos="$SUITE_ALGO
 copy_runs "runs/gpu/suite_$SUITE_ENV" "$R/suite_$SUITE_ENV"
 # The policies of each fall between two evaluations, and of the evaluation before it (experiments.falls).
 if [ -d "runs/gpu/suite_$SUITE_ENV" ] && case " $STAGES " in *" suite "*) true ;; *) false ;; esac; then
-  python3 -m experiments.falls "runs/gpu/suite_$SUITE_ENV"/*/ --out "$R/falls_$SUITE_ENV" 2>&1 \
+  python3 -m experiments.falls "runs/gpu/suite_$SUITE_ENV"/*/ --out "$R/falls_$SUITE_ENV" --max 4 2>&1 \
     | grep -v -e "Failed to import warp" -e "Failed to import mujoco_warp" | tee -a "$LOG"
   (cd "$R" && [ -d "falls_$SUITE_ENV" ] && tar czf "falls_$SUITE_ENV.tgz" "falls_$SUITE_ENV" && rm -rf "falls_$SUITE_ENV")
 fi
@@ -129,3 +131,8 @@ ls "$R"/scaling_*_gpu.json >/dev/null 2>&1 && python3 -m benchmarks.plot "$R"/sc
   2>&1 | tee -a "$LOG"
 ls "$R"/*_gpu.json >/dev/null 2>&1 && python3 -m benchmarks.plot --summary "$R"/*_gpu.json 2>&1 | tee "$R/summary.txt"
 echo "total $(( $(date +%s) - START ))s"
+# At most 8 files come back from the device: the log, the falls' policies, and the rest in one archive.
+(cd "$R" && if [ "$(find . -type f | wc -l)" -gt 8 ]; then
+  tar czf results.tgz --exclude=./log.txt --exclude='./falls_*.tgz' --exclude=./results.tgz . \
+    && find . -mindepth 1 -maxdepth 1 ! -name log.txt ! -name 'falls_*.tgz' ! -name results.tgz -exec rm -rf {} +
+fi)

@@ -1,13 +1,13 @@
 """Where a seed's evaluation return fell between two evaluations, and the policies either side.
 
-    python -m experiments.falls RUN_DIR [RUN_DIR ...] [--drop 0.5] [--out DIR]
+    python -m experiments.falls RUN_DIR [RUN_DIR ...] [--drop 0.5] [--out DIR [--max N]]
 
 A fall: a seed's evaluation return (`eval_returns_per_seed` in metrics.jsonl) lower than its previous
 evaluation's by more than `drop` times the expert's return magnitude (results.json's
 `expert_return_mean`, else run.json's). Prints one line per fall. With `--out`, a run that kept its
 policies (`keep_policies=true`: <run_dir>/policies/) has the policy files of each fall and of the
-evaluation before it copied to DIR/<run folder name>/, to roll out with `experiments.fall_probe
-policy=...` or the numpy bridge.
+evaluation before it copied to DIR/<run folder name>/ (with `--max N`, only the N deepest falls of
+each run), to roll out with `experiments.fall_probe policy=...` or the numpy bridge.
 """
 
 from __future__ import annotations
@@ -62,7 +62,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("runs", nargs="+")
     parser.add_argument("--drop", type=float, default=0.5)
     parser.add_argument("--out", default=None)
+    parser.add_argument("--max", type=int, default=None, help="copy the policies of a run's N deepest falls")
     args = parser.parse_args(argv)
+    if args.max is not None and args.max < 0:
+        print(f"error: --max must be >= 0, got {args.max}", file=sys.stderr)
+        return 2
     found_of = {}
     for run_dir in args.runs:  # every run read before anything is printed or copied
         if not os.path.exists(os.path.join(run_dir, "metrics.jsonl")):
@@ -77,10 +81,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         name = os.path.basename(os.path.normpath(run_dir))
         print(f"{name}: {len(found)} fall(s) of more than {args.drop} x the expert's return")
         copied = 0
+        deepest = sorted(found, key=lambda f: f["after"] - f["before"])[: args.max]
         for fall in found:
             print(f"  seed {fall['seed']}: {fall['before']:.1f} at {fall['before_step']} -> {fall['after']:.1f} "
                   f"at {fall['step']}")
-            if args.out is None:
+            if args.out is None or fall not in deepest:
                 continue
             for step in (fall["before_step"], fall["step"]):
                 src = policy_file(run_dir, step, fall["seed"])

@@ -180,6 +180,9 @@ def test_falls_finds_each_seeds_fall_and_copies_the_policies_either_side(tmp_pat
     assert sorted(p.name for p in (out / "arc_gail").iterdir()) == [
         "step000000200_seed7.npz", "step000000300_seed7.npz", "step000000400_seed3.npz", "step000000500_seed3.npz"]
     assert "2 fall(s)" in capsys.readouterr().out
+    assert falls.main([str(run), "--out", str(tmp_path / "one"), "--max", "1"]) == 0  # the deeper: 880 -> 300
+    assert sorted(p.name for p in (tmp_path / "one" / "arc_gail").iterdir()) == [
+        "step000000200_seed7.npz", "step000000300_seed7.npz"]
     assert falls.main([str(tmp_path / "nothing")]) == 2
     (run / "run.json").write_text(json.dumps({"seeds": [3, 7]}))  # no expert return to measure a fall by
     assert falls.main([str(run)]) == 2
