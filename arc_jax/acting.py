@@ -33,9 +33,10 @@ def act(parts: Parts, state: TrainState, random_actions: jax.Array, along=None):
     along: (start, eval_key, active) when the evaluation rides along (`Parts.eval_rows` > 0). `start`
     (a bool scalar) begins its episodes with the current actor, from the starts
     `arc_jax.evaluate.rollout` would draw with `eval_key`; every env step then steps them too, with
-    the deterministic policy, in the same vectorised env step as the training envs, summing their
-    true rewards until they end or reach the episode length. They never enter the buffer and are
-    never reset in between. `active` False (an iteration past the chunk's stop): only the evaluation
+    the deterministic policy (and, with `cfg.eval_sampled`, as many more from the same starts with the
+    sampled policy), in the same vectorised env step as the training envs, summing their true rewards
+    until they end or reach the episode length. They never enter the buffer and are never reset in
+    between. `active` False (an iteration past the chunk's stop): only the evaluation
     advances; the training envs, buffer, counters and rng stay as they were.
     """
     cfg, env = parts.cfg, parts.env
@@ -47,7 +48,9 @@ def act(parts: Parts, state: TrainState, random_actions: jax.Array, along=None):
     env_state, evaluation = state.env_state, {}
     if e:
         start, eval_key, active = along
-        reset_keys = jnp.concatenate([reset_keys, jax.random.split(eval_key, e)])
+        # Those of the sampled policy (cfg.eval_sampled: the second half of the rows) from the same starts.
+        starts = jax.random.split(eval_key, cfg.eval_episodes)
+        reset_keys = jnp.concatenate([reset_keys, starts, starts] if cfg.eval_sampled else [reset_keys, starts])
     fresh = jax.vmap(env.reset)(reset_keys)
     # Envs not started yet (episode_step -1: the run's first iteration) start from `fresh`, and so do
     # the evaluation's rows at its start.
@@ -70,7 +73,12 @@ def act(parts: Parts, state: TrainState, random_actions: jax.Array, along=None):
         action = jnp.where(random_actions, uniform, policy)
         actions = action
         if e:
-            evaluated = parts.agent.act_deterministic(eval_actor, normalise(state, env_state.obs[n:]))
+            d = cfg.eval_episodes
+            evaluated = parts.agent.act_deterministic(eval_actor, normalise(state, env_state.obs[n:n + d]))
+            if cfg.eval_sampled:
+                obs_sampled = normalise(state, env_state.obs[n + d:])
+                sampled = parts.agent.act(eval_actor, obs_sampled, jax.random.fold_in(key, 1))
+                evaluated = jnp.concatenate([evaluated, sampled])
             actions = jnp.concatenate([action, evaluated])
         next_state = jax.vmap(env.step)(env_state, actions)
         reward = next_state.reward[:n]

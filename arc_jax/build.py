@@ -163,7 +163,7 @@ def build(spec, cfg: TrainConfig, demos: Demos | None = None, transforms: Sequen
         obs_std=jnp.asarray(std),
         expert_obs=expert_obs,
         expert_actions=expert_actions,
-        eval_rows=cfg.eval_episodes if along else 0,
+        eval_rows=cfg.eval_episodes * (2 if cfg.eval_sampled else 1) if along else 0,
     )
 
 

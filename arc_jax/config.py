@@ -27,6 +27,7 @@ _ADDED_LATER = {
     "bc_style": "mean",
     "eval_along": False,
     "train_terminations": True,
+    "eval_sampled": False,
 }
 
 
@@ -113,6 +114,10 @@ class TrainConfig:
     # almost no time on an accelerator), when the chunk holds an episode (eval_every / num_envs >=
     # episode_length) and the algorithm acts; else, and with False, a separate rollout after the chunk
     eval_along: bool = False
+    # True: each evaluation also runs the sampled (stochastic) policy over `eval_episodes` episodes
+    # from the same starts (the reference logs both, "Real Det Return" and "Real Sto Return");
+    # the tables report the deterministic policy's
+    eval_sampled: bool = False
 
     def replace(self, **changes) -> TrainConfig:
         return dataclasses.replace(self, **changes)
@@ -301,4 +306,5 @@ CHECKS: dict[str, Check] = {
     "eval_every": _at_least(1),
     "eval_episodes": _at_least(1),
     "eval_along": _flag(),
+    "eval_sampled": _flag(),
 }

@@ -15,10 +15,12 @@ def rollout(
     key: jax.Array,
     episodes: int,
     episode_length: int,
+    action_key: jax.Array | None = None,
 ) -> dict[str, jax.Array]:
     """Run `episodes` fresh episodes in parallel for up to `episode_length` steps.
 
-    policy: obs [E, o] -> action [E, a] (deterministic, e.g. tanh of the actor's mean).
+    policy: obs [E, o] -> action [E, a] (deterministic, e.g. tanh of the actor's mean); with
+    `action_key`, (obs, key) -> action (sampled), step t's key fold_in(action_key, t).
     Returns returns [E] (true reward summed until termination or the time limit), and the first
     episode's actions [T, a], observations [T, o], and alive mask [T] (zeros after its end).
 
@@ -27,7 +29,7 @@ def rollout(
     Vmapped (over seeds), it runs until the last episode of every seed has ended.
     """
     states = jax.vmap(env.reset)(jax.random.split(key, episodes))
-    action_shape = jax.eval_shape(policy, states.obs)
+    action_shape = jax.eval_shape(lambda o: policy(o) if action_key is None else policy(o, action_key), states.obs)
     trace = (
         jnp.zeros((episode_length,) + action_shape.shape[1:], action_shape.dtype),
         jnp.zeros((episode_length,) + states.obs.shape[1:], states.obs.dtype),
@@ -41,7 +43,7 @@ def rollout(
     def step(carry):
         t, states, alive, total, (actions, observations, alive_trace) = carry
         obs = states.obs
-        action = policy(obs)
+        action = policy(obs) if action_key is None else policy(obs, jax.random.fold_in(action_key, t))
         trace = (actions.at[t].set(action[0]), observations.at[t].set(obs[0]), alive_trace.at[t].set(alive[0]))
         states = jax.vmap(env.step)(states, action)
         total = total + alive * states.reward

@@ -256,7 +256,17 @@ class Trainer:
         if not self.evaluates_along:
             raise ValueError("this run evaluates apart (eval_along is off or a chunk is shorter than an episode)")
         state, metrics = self._run_chunk(state, iteration, iteration, key)
-        return state, {"returns": metrics["eval_returns"]}
+        return state, self.split_evaluation(metrics["eval_returns"])
+
+    def split_evaluation(self, returns) -> dict:
+        """A riding-along evaluation's returns [members, eval_rows] as {"returns": the deterministic
+        policy's [members, eval_episodes]} and, with `cfg.eval_sampled`, "returns_sampled": the sampled
+        policy's from the same starts (as `evaluate` gives them)."""
+        d = self.cfg.eval_episodes
+        out = {"returns": returns[..., :d]}
+        if self.cfg.eval_sampled:
+            out["returns_sampled"] = returns[..., d:]
+        return out
 
     def train(self, state: TrainState, start_iteration: int = 0):
         """Every chunk from `start_iteration` to the end of the budget, without evaluations.
@@ -273,11 +283,20 @@ class Trainer:
         normalised by that state's statistics."""
         return lambda obs: self.agent.act_deterministic(state.agent.actor_params, normalise(state, obs))
 
+    def sampled_policy(self, state: TrainState):
+        """The policy one member acts with in training: (obs, key) -> a sampled action."""
+        return lambda obs, key: self.agent.act(state.agent.actor_params, normalise(state, obs), key)
+
     def _evaluate_one(self, state: TrainState, key: jax.Array):
-        return rollout(self.env, self.deterministic_policy(state), key, self.cfg.eval_episodes, self.episode_length)
+        out = rollout(self.env, self.deterministic_policy(state), key, self.cfg.eval_episodes, self.episode_length)
+        if self.cfg.eval_sampled:  # the same starts, the sampled policy
+            out["returns_sampled"] = rollout(self.env, self.sampled_policy(state), key, self.cfg.eval_episodes,
+                                             self.episode_length, action_key=jax.random.fold_in(key, 1))["returns"]
+        return out
 
     def evaluate(self, state: TrainState, key: jax.Array) -> dict[str, np.ndarray]:
-        """Deterministic policy, fresh episodes, true return. Returns returns [S, E] and traces [S, T, ...]."""
+        """Deterministic policy, fresh episodes, true return. Returns returns [S, E] and traces [S, T, ...]
+        (with `cfg.eval_sampled`, returns_sampled [S, E] too: the sampled policy from the same starts)."""
         return jax.device_get(self._program("evaluate", self._evaluate_fn(), state, key))
 
     def _evaluate_fn(self):

@@ -416,9 +416,20 @@ def _evaluated(record: dict, ev: dict) -> dict:
 
     per_seed = np.asarray(ev["returns"]).mean(axis=1)
     evaluation = {"eval_return_mean": float(per_seed.mean()), "eval_return_std": float(per_seed.std()),
-                  "eval_returns_per_seed": per_seed.tolist()}
+                  "eval_returns_per_seed": per_seed.tolist(), **_sampled(ev)}
     head = {k: record[k] for k in ("iteration", "env_steps", "gradient_steps")}
     return {**head, **evaluation, **{k: v for k, v in record.items() if k not in head}}
+
+
+def _sampled(ev: dict) -> dict:
+    """The sampled policy's evaluation (`eval_sampled`): mean, std and per seed; {} without it."""
+    import numpy as np
+
+    if "returns_sampled" not in ev:
+        return {}
+    per_seed = np.asarray(ev["returns_sampled"]).mean(axis=1)
+    return {"eval_sampled_return_mean": float(per_seed.mean()), "eval_sampled_return_std": float(per_seed.std()),
+            "eval_sampled_returns_per_seed": per_seed.tolist()}
 
 
 def _check_finite(metrics: dict, run: RunSpec, trainer, iteration: int) -> None:
@@ -529,7 +540,7 @@ def _loop(members: list[_Member], trainer, state, started: float | None = None, 
             state, metrics = trainer.chunk(state, first, stop, key_at(first))
             n, iteration = stop - first, stop
             metrics = distributed.fetch(metrics)  # every process gets every seed's metrics
-            first_eval = {"returns": metrics.pop("eval_returns")} if along else None
+            first_eval = trainer.split_evaluation(metrics.pop("eval_returns")) if along else None
             for m in members:
                 _check_finite(m.take(metrics), m.run, trainer, iteration)
             if not along:
@@ -649,6 +660,7 @@ def summarise(run: RunSpec, trainer, info: dict, history: list[dict], last_eval:
         "eval_return_std": float(per_seed.std()),
         "eval_returns_per_seed": per_seed.tolist(),
         "eval_episodes_per_seed": int(np.asarray(last_eval["returns"]).shape[1]),
+        **_sampled(last_eval),
         "expert_return_mean": info["expert_return_mean"],
         "expert_return_std": info["expert_return_std"],
         "imitated_return_mean": info["imitated_return_mean"],

@@ -27,9 +27,10 @@
 #             the budget leaves; the same command again on the warm machine resumes it (a table spanning
 #             calls; with JAX_COMPILATION_CACHE_DIR the programs too). The run folders (no checkpoints) in
 #             suite_<env>/: carried back as runs/gpu/suite_<env> to a later machine, their finished
-#             algorithms are not run again (a table spanning machines, one finished group at a time). Each
-#             seed's evaluated policy is kept (keep_policies=true); those of every fall between two
-#             evaluations and of the one before it come back in falls_<env>.tgz (experiments.falls)
+#             algorithms are not run again (a table spanning machines, one finished group at a time). The
+#             sampled policy is evaluated too (eval_sampled=true), and each seed's evaluated policy kept
+#             (keep_policies=true): those of every fall between two evaluations and of the one before
+#             it come back in falls_<env>.tgz (experiments.falls)
 #   physics   benchmarks/physics.py speed only (acting, zero actions), the four tasks, 128 and 1024 envs
 #   throughput peers seeds envs   the earlier throughput, peers and scaling benchmarks (peers at both physics
 #             settings: about 570 s, Brax's trainer about 215 s each with its evaluations; a call of its own)
@@ -109,7 +110,7 @@ for f in results.json metrics.jsonl; do cp runs/gpu/walker/$f "$R/walker_$f" 2>/
 SUITE_ENV=${SUITE_ENV:-walker2d}
 SUITE_ALGOS=${SUITE_ALGOS:-"[arc_f_max_rkl,f_max_rkl,naive_diff_f_max_rkl,arc_gail,gail,naive_diff_gail,bc]"}
 stage suite 150 python3 -m experiments.suite env="$SUITE_ENV" algos="$SUITE_ALGOS" seeds=5 out="runs/gpu/suite_$SUITE_ENV" progress=false \
-  tensorboard=false keep_policies=true time_budget_s=$(( BUDGET - ($(date +%s) - START) - 60 ))
+  tensorboard=false keep_policies=true eval_sampled=true time_budget_s=$(( BUDGET - ($(date +%s) - START) - 60 ))
 copy_runs "runs/gpu/suite_$SUITE_ENV" "$R/suite_$SUITE_ENV"
 # The policies of each fall between two evaluations, and of the evaluation before it (experiments.falls).
 if [ -d "runs/gpu/suite_$SUITE_ENV" ] && case " $STAGES " in *" suite "*) true ;; *) false ;; esac; then

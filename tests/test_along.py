@@ -8,6 +8,7 @@ import json
 import shutil
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -160,3 +161,55 @@ def test_kept_policies_are_the_evaluated_actors(along_run, tmp_path, along):
     # Training moved the actor between evaluations, so the files tell the points apart.
     first, last = (layers(run_dir / "policies" / f"step{s:09d}_seed0.npz") for s in (600, 900))
     assert not all(np.array_equal(a, b) for a, b in zip(first, last, strict=True))
+
+
+def _narrow(state):
+    """The state with every member's policy std at its floor (e^-20): sampled actions are the mean's."""
+    actor = state.agent.actor_params
+    head = {"kernel": jnp.zeros_like(actor["params"]["log_std"]["kernel"]),
+            "bias": jnp.full_like(actor["params"]["log_std"]["bias"], -30.0)}
+    actor = {**actor, "params": {**actor["params"], "log_std": head}}
+    return state.replace(agent=state.agent.replace(actor_params=actor))
+
+
+def test_the_sampled_policy_is_evaluated_from_the_same_starts_without_touching_the_rest():
+    """eval_sampled: the sampled policy's episodes beside the deterministic ones, along and apart. The
+    deterministic returns and the training are those of a run without it; a policy whose std is at its
+    floor returns in sampled episodes what it returns deterministically (the same starts); a wide one
+    returns otherwise."""
+    along, plain = _trainer(True, "eval_sampled=true", start_noise=0.5), _trainer(True, start_noise=0.5)
+    apart = _trainer(False, "eval_sampled=true", start_noise=0.5)
+    assert along.parts.eval_rows == 6 and plain.parts.eval_rows == 3
+    key = jax.random.PRNGKey(4)
+    (first, stop), s_along, s_plain = along.schedule.chunks(0)[0], along.init([0, 1]), plain.init([0, 1])
+    s_apart = apart.init([0, 1])
+    expected = apart.evaluate(s_apart, jax.random.fold_in(key, first))
+    s_along, m_along = along.chunk(s_along, first, stop, jax.random.fold_in(key, first))
+    s_plain, m_plain = plain.chunk(s_plain, first, stop, jax.random.fold_in(key, first))
+    got = along.split_evaluation(np.asarray(m_along["eval_returns"]))
+    np.testing.assert_array_equal(got["returns"], np.asarray(m_plain["eval_returns"]))
+    np.testing.assert_allclose(got["returns"], expected["returns"], rtol=1e-6, atol=1e-6)
+    assert got["returns_sampled"].shape == expected["returns_sampled"].shape == (2, 3)
+    assert not np.allclose(got["returns_sampled"], got["returns"], atol=1e-3)  # the initial std is wide
+    assert not np.allclose(expected["returns_sampled"], expected["returns"], atol=1e-3)
+    assert _leaves_equal(jax.device_get(s_along.agent), jax.device_get(s_plain.agent))
+    assert _leaves_equal(jax.device_get(s_along.buffer), jax.device_get(s_plain.buffer))
+    # Narrowed, sampled = deterministic, episode by episode: the same starts, the evaluated actor (the
+    # chunk's first, while training moves the mean: narrowed from the start, the std stays at its floor).
+    _, m_narrow = along.chunk(_narrow(along.init([0, 1])), first, stop, jax.random.fold_in(key, first))
+    narrow = along.split_evaluation(np.asarray(m_narrow["eval_returns"]))
+    np.testing.assert_allclose(narrow["returns_sampled"], narrow["returns"], atol=1e-4)
+    at = stop
+    _, narrow = along.evaluate_along(_narrow(s_along), at, jax.random.fold_in(key, at))
+    np.testing.assert_allclose(np.asarray(narrow["returns_sampled"]), np.asarray(narrow["returns"]), atol=1e-4)
+    narrow_apart = apart.evaluate(_narrow(s_apart), jax.random.fold_in(key, at))
+    np.testing.assert_allclose(narrow_apart["returns_sampled"], narrow_apart["returns"], atol=1e-4)
+
+
+def test_a_run_records_the_sampled_policys_evaluation(tmp_path):
+    run_dir = tmp_path / "run"
+    assert run_cli.main([*TOY, "eval_along=true", "eval_sampled=true", f"run_dir={run_dir}"]) == 0
+    records, results = _records(run_dir), json.loads((run_dir / "results.json").read_text())
+    assert [len(r["eval_sampled_returns_per_seed"]) for r in records] == [2, 2, 2]
+    assert results["eval_sampled_returns_per_seed"] == records[-1]["eval_sampled_returns_per_seed"]
+    assert results["eval_returns_per_seed"] == records[-1]["eval_returns_per_seed"]
