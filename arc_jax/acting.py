@@ -36,8 +36,8 @@ def act(parts: Parts, state: TrainState, random_actions: jax.Array, along=None):
     the deterministic policy (and, with `cfg.eval_sampled`, as many more from the same starts with the
     sampled policy), in the same vectorised env step as the training envs, summing their true rewards
     until they end or reach the episode length. They never enter the buffer and are never reset in
-    between. `active` False (an iteration past the chunk's stop): only the evaluation
-    advances; the training envs, buffer, counters and rng stay as they were.
+    between. `active` False (an iteration past the chunk's stop): only the evaluation advances; the
+    training envs, buffer, counters and rng stay as they were.
     """
     cfg, env = parts.cfg, parts.env
     n, e = cfg.num_envs, parts.eval_rows
