@@ -17,9 +17,10 @@ With `policy` (an exported policy file, `python -m experiments.export`): its det
 Per episode the step it ended at and the torso's height there; counted by how they ended: below the
 task's healthy torso height (a fold), above it (a jump), otherwise (another termination, e.g. hopper's
 angle) or not within `steps`; and how many turned the torso over (its up axis below the horizon at
-some step: a halfcheetah on its back, which no termination ends). Shows which way out of an episode
-a policy has learned. `policy=random`: actions uniform in [-1, 1] instead (seed 0), the same starts:
-how easily the task is left at all.
+some step: a halfcheetah on its back, which no termination ends), how far the torso travelled, and each
+action dimension's mean and spread over an episode (a policy that holds one posture: spread near 0).
+Shows which way out of an episode a policy has learned. `policy=random`: actions uniform in [-1, 1]
+instead (seed 0), the same starts: how easily the task is left at all.
 """
 
 from __future__ import annotations
@@ -92,27 +93,39 @@ def episode_ends(env, policy, key: jax.Array, episodes: int, length: int, keep: 
     returns [E] (the true reward until termination), lengths [E] (steps taken, the ending one
     included), ended_at [E] (the step of the termination, -1: none within `length`), torso_z_end [E]
     (the torso's height there), torso_up_min [E] (the lowest `up_z` of the torso while the episode
-    lived: below 0, it was turned over), obs [keep, E, o] (the observations acted on at steps 0 .. keep-1) and
-    alive [keep, E]. benchmarks/physics.py scores the experts with it."""
+    lived: below 0, it was turned over), travelled [E] (the torso's x at the episode's end less its
+    start), action_mean [E, a] and action_std [E, a] (each action dimension's mean and spread over
+    the episode's steps: a policy holding one posture has a spread near 0), obs [keep, E, o] (the
+    observations acted on at steps 0 .. keep-1) and alive [keep, E]. benchmarks/physics.py scores
+    the experts with it."""
 
     def step(carry, t):
-        states, alive, ended_at, z_end, total, up_min = carry
+        states, alive, ended_at, z_end, total, up_min, x_end, a_sum, a_sq = carry
         obs = states.obs
-        states = jax.vmap(env.step)(states, policy(obs, jax.random.fold_in(ACTION_KEY, t)))
+        action = policy(obs, jax.random.fold_in(ACTION_KEY, t))
+        states = jax.vmap(env.step)(states, action)
         now = (alive > 0) & (states.done > 0)
         total = total + alive * states.reward
         up_min = jnp.where(alive > 0, jnp.minimum(up_min, up_z(states.pipeline_state.x.rot[:, 0])), up_min)
+        x_end = jnp.where(alive > 0, states.pipeline_state.x.pos[:, 0, 0], x_end)
+        a_sum, a_sq = a_sum + alive[:, None] * action, a_sq + alive[:, None] * action**2
         carry = (states, alive * (1.0 - states.done), jnp.where(now, t, ended_at),
-                 jnp.where(now, states.pipeline_state.x.pos[:, 0, 2], z_end), total, up_min)
+                 jnp.where(now, states.pipeline_state.x.pos[:, 0, 2], z_end), total, up_min, x_end, a_sum, a_sq)
         return carry, (obs, alive)
 
     zeros = jnp.zeros((episodes,))
-    carry = (jax.vmap(env.reset)(jax.random.split(key, episodes)), zeros + 1.0,
-             jnp.full((episodes,), -1, jnp.int32), zeros, zeros, zeros + 1.0)
-    (_, _, ended_at, z_end, total, up_min), (obs, alive) = jax.lax.scan(step, carry,
-                                                                         jnp.arange(length, dtype=jnp.int32))
-    return {"returns": total, "lengths": jnp.sum(alive, axis=0), "ended_at": ended_at, "torso_z_end": z_end,
-            "torso_up_min": up_min, "obs": obs[:keep], "alive": alive[:keep]}
+    starts = jax.vmap(env.reset)(jax.random.split(key, episodes))
+    x_start, a_zeros = starts.pipeline_state.x.pos[:, 0, 0], jnp.zeros((episodes, env.action_size))
+    carry = (starts, zeros + 1.0, jnp.full((episodes,), -1, jnp.int32), zeros, zeros, zeros + 1.0, x_start, a_zeros,
+             a_zeros)
+    (_, _, ended_at, z_end, total, up_min, x_end, a_sum, a_sq), (obs, alive) = jax.lax.scan(
+        step, carry, jnp.arange(length, dtype=jnp.int32))
+    lengths = jnp.sum(alive, axis=0)
+    a_mean = a_sum / jnp.maximum(lengths, 1.0)[:, None]
+    a_std = jnp.sqrt(jnp.maximum(a_sq / jnp.maximum(lengths, 1.0)[:, None] - a_mean**2, 0.0))
+    return {"returns": total, "lengths": lengths, "ended_at": ended_at, "torso_z_end": z_end,
+            "torso_up_min": up_min, "travelled": x_end - x_start, "action_mean": a_mean, "action_std": a_std,
+            "obs": obs[:keep], "alive": alive[:keep]}
 
 
 def policy_ends(env_name: str, physics: dict | None, policy_file: str, episodes: int, steps: int) -> dict:
@@ -136,6 +149,9 @@ def policy_ends(env_name: str, physics: dict | None, policy_file: str, episodes:
     z_range = getattr(env.unwrapped, "_healthy_z_range", None)
     return {"returns": [round(float(r), 1) for r in returns], "ended_at_step": ended_at.tolist(),
             "torso_up_min": [round(float(u), 3) for u in up_min], "turned_over": int((up_min < 0).sum()),
+            "travelled": [round(float(x), 2) for x in np.asarray(out["travelled"])],
+            "action_mean": [round(float(v), 3) for v in np.asarray(out["action_mean"]).mean(axis=0)],
+            "action_std": [round(float(v), 3) for v in np.asarray(out["action_std"]).mean(axis=0)],
             "torso_z_at_end": [round(float(z), 3) if e >= 0 else None for e, z in zip(ended_at, z_end, strict=True)],
             "healthy_z_range": None if z_range is None else list(z_range),
             "ends": end_causes(ended_at, z_end, z_range)}
@@ -164,7 +180,8 @@ def main(argv: list[str]) -> dict:
             got = policy_ends(env_name, physics, policy_file, episodes, steps)
             out["physics"][name] = {"options": physics, **got}
             print(f"{env_name} physics={name} {os.path.basename(policy_file)}: return {np.mean(got['returns']):.1f}; "
-                  f"episodes {got['ends']}; turned over {got['turned_over']} of {episodes}")
+                  f"episodes {got['ends']}; turned over {got['turned_over']} of {episodes}; torso travelled "
+                  f"{np.mean(got['travelled']):.1f}; action mean {got['action_mean']}, spread {got['action_std']}")
         return _write(out, given.get("out"))
     for name, physics in settings:
         rows = probe(env_name, physics, steps)

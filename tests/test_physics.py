@@ -177,6 +177,10 @@ def test_uniform_random_actions_leave_the_ant_by_a_jump():
     assert len(got["torso_up_min"]) == 8 and all(-1.0 <= u <= 1.0 for u in got["torso_up_min"])
     assert got["turned_over"] == sum(u < 0 for u in got["torso_up_min"])
     assert min(got["torso_up_min"]) < 0.999  # the jumps tilt the torso
+    # Uniform actions: each dimension's mean near 0, its spread near that of U(-1, 1), 1/sqrt(3).
+    assert len(got["travelled"]) == 8 and len(got["action_mean"]) == len(got["action_std"]) == 8
+    assert max(abs(m) for m in got["action_mean"]) < 0.3
+    assert all(0.4 < s < 0.75 for s in got["action_std"])
 
 
 def test_up_z_reads_a_torso_turned_over():
