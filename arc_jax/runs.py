@@ -93,6 +93,11 @@ def read_run_info(run_dir: str) -> dict:
         return json.load(f)
 
 
+def policy_file(run_dir: str, point: int, seed: int) -> str:
+    """A seed's kept policy (keep_policies) at the evaluation at `point` (env steps; BC: iteration)."""
+    return os.path.join(run_dir, POLICIES_DIR, f"step{point:09d}_seed{seed}.npz")
+
+
 def read_metrics(run_dir: str) -> list[dict]:
     """metrics.jsonl: one dict per evaluation, oldest first."""
     with open(os.path.join(run_dir, METRICS_FILE)) as f:
@@ -594,11 +599,10 @@ def _log(m: _Member, trainer, record: dict, policies: tuple | None = None) -> No
         from arc_jax.export import export_member
 
         actor, mean, std = m.take(policies)
-        folder = os.path.join(m.run.run_dir, POLICIES_DIR)
-        os.makedirs(folder, exist_ok=True)
+        os.makedirs(os.path.join(m.run.run_dir, POLICIES_DIR), exist_ok=True)
         for i, seed in enumerate(m.run.seeds):
-            export_member(os.path.join(folder, f"step{point:09d}_seed{seed}.npz"), trainer, actor, mean, std, i,
-                          m.info, point, iteration=record["iteration"], eval_return=record["eval_returns_per_seed"][i])
+            export_member(policy_file(m.run.run_dir, point, seed), trainer, actor, mean, std, i, m.info, point,
+                          iteration=record["iteration"], eval_return=record["eval_returns_per_seed"][i])
 
 
 def _log_pending(m: _Member, trainer, ev: dict, policies: tuple | None = None) -> None:

@@ -19,7 +19,7 @@ import shutil
 import sys
 from collections.abc import Sequence
 
-from arc_jax.runs import POLICIES_DIR, RESULTS_FILE, RUN_FILE
+from arc_jax.runs import METRICS_FILE, RESULTS_FILE, RUN_FILE, policy_file, read_metrics, read_run_info
 
 
 def expert_return(run_dir: str) -> float:
@@ -35,10 +35,8 @@ def expert_return(run_dir: str) -> float:
 
 def falls(run_dir: str, drop: float = 0.5) -> list[dict]:
     """Every fall of the run: {seed, before_step, step, before, after}, in the order of the evaluations."""
-    with open(os.path.join(run_dir, RUN_FILE)) as f:
-        seeds = [int(s) for s in json.load(f)["seeds"]]
-    with open(os.path.join(run_dir, "metrics.jsonl")) as f:
-        records = [r for r in map(json.loads, f) if "eval_returns_per_seed" in r]
+    seeds = [int(s) for s in read_run_info(run_dir)["seeds"]]
+    records = [r for r in read_metrics(run_dir) if "eval_returns_per_seed" in r]
     is_bc = all(r["env_steps"] == 0 for r in records)
     point = lambda r: r["iteration"] if is_bc else r["env_steps"]
     threshold = drop * abs(expert_return(run_dir))
@@ -50,11 +48,6 @@ def falls(run_dir: str, drop: float = 0.5) -> list[dict]:
                 out.append({"seed": seed, "before_step": point(prev), "step": point(cur), "before": before,
                             "after": after})
     return out
-
-
-def policy_file(run_dir: str, step: int, seed: int) -> str:
-    """The kept policy of a seed at an evaluation (`arc_jax.runs`, keep_policies)."""
-    return os.path.join(run_dir, POLICIES_DIR, f"step{step:09d}_seed{seed}.npz")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -69,8 +62,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     found_of = {}
     for run_dir in args.runs:  # every run read before anything is printed or copied
-        if not os.path.exists(os.path.join(run_dir, "metrics.jsonl")):
-            print(f"error: {run_dir} is not a run directory (no metrics.jsonl)", file=sys.stderr)
+        if not os.path.exists(os.path.join(run_dir, METRICS_FILE)):
+            print(f"error: {run_dir} is not a run directory (no {METRICS_FILE})", file=sys.stderr)
             return 2
         try:
             found_of[run_dir] = falls(run_dir, args.drop)
