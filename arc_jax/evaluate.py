@@ -28,8 +28,12 @@ def rollout(
     would add nothing to any return, so the returns are exactly those of the full-length rollout.
     Vmapped (over seeds), it runs until the last episode of every seed has ended.
     """
+    if action_key is None:
+        act = lambda obs, t: policy(obs)
+    else:
+        act = lambda obs, t: policy(obs, jax.random.fold_in(action_key, t))
     states = jax.vmap(env.reset)(jax.random.split(key, episodes))
-    action_shape = jax.eval_shape(lambda o: policy(o) if action_key is None else policy(o, action_key), states.obs)
+    action_shape = jax.eval_shape(lambda obs: act(obs, 0), states.obs)
     trace = (
         jnp.zeros((episode_length,) + action_shape.shape[1:], action_shape.dtype),
         jnp.zeros((episode_length,) + states.obs.shape[1:], states.obs.dtype),
@@ -43,7 +47,7 @@ def rollout(
     def step(carry):
         t, states, alive, total, (actions, observations, alive_trace) = carry
         obs = states.obs
-        action = policy(obs) if action_key is None else policy(obs, jax.random.fold_in(action_key, t))
+        action = act(obs, t)
         trace = (actions.at[t].set(action[0]), observations.at[t].set(obs[0]), alive_trace.at[t].set(alive[0]))
         states = jax.vmap(env.step)(states, action)
         total = total + alive * states.reward
