@@ -22,7 +22,8 @@
 #             vmapped, every group compiled at once; the run folders (no checkpoints) in table_runs/
 #   compile   benchmarks/compile_groups.py: hopper's three pairs (5 seeds) compiled back to back, then in threads
 #   walker    walker2d arc_gail, 5M env steps, 5 seeds, through the CLI
-#   suite     experiments.suite env=$SUITE_ENV (default walker2d): the algorithms of $SUITE_ALGOS (default the
+#   suite     experiments.suite env=$SUITE_ENV (default walker2d; several, space-separated, run in turn, each
+#             with what the budget leaves): the algorithms of $SUITE_ALGOS (default the
 #             seven; groups train in that order) x 5 seeds at the env file's budget, with time_budget_s what
 #             the budget leaves; the same command again on the warm machine resumes it (a table spanning
 #             calls; with JAX_COMPILATION_CACHE_DIR the programs too). The run folders (no checkpoints) in
@@ -109,15 +110,18 @@ stage walker 500 python3 -m experiments.run env=walker2d algo=arc_gail seeds=5 t
 for f in results.json metrics.jsonl; do cp runs/gpu/walker/$f "$R/walker_$f" 2>/dev/null; done
 SUITE_ENV=${SUITE_ENV:-walker2d}
 SUITE_ALGOS=${SUITE_ALGOS:-"[arc_f_max_rkl,f_max_rkl,naive_diff_f_max_rkl,arc_gail,gail,naive_diff_gail,bc]"}
-stage suite 150 python3 -m experiments.suite env="$SUITE_ENV" algos="$SUITE_ALGOS" seeds=5 out="runs/gpu/suite_$SUITE_ENV" progress=false \
-  tensorboard=false keep_policies=true eval_sampled=true time_budget_s=$(( BUDGET - ($(date +%s) - START) - 60 ))
-copy_runs "runs/gpu/suite_$SUITE_ENV" "$R/suite_$SUITE_ENV"
-# The policies of each fall between two evaluations, and of the evaluation before it (experiments.falls).
-if [ -d "runs/gpu/suite_$SUITE_ENV" ] && case " $STAGES " in *" suite "*) true ;; *) false ;; esac; then
-  python3 -m experiments.falls "runs/gpu/suite_$SUITE_ENV"/*/ --out "$R/falls_$SUITE_ENV" --max 4 2>&1 \
-    | grep -v -e "Failed to import warp" -e "Failed to import mujoco_warp" | tee -a "$LOG"
-  (cd "$R" && [ -d "falls_$SUITE_ENV" ] && tar czf "falls_$SUITE_ENV.tgz" "falls_$SUITE_ENV" && rm -rf "falls_$SUITE_ENV")
-fi
+for suite_env in $SUITE_ENV; do
+  case " $STAGES " in *" suite "*) echo "suite: env=$suite_env" | tee -a "$LOG" ;; esac
+  stage suite 150 python3 -m experiments.suite env="$suite_env" algos="$SUITE_ALGOS" seeds=5 out="runs/gpu/suite_$suite_env" \
+    progress=false tensorboard=false keep_policies=true eval_sampled=true time_budget_s=$(( BUDGET - ($(date +%s) - START) - 60 ))
+  copy_runs "runs/gpu/suite_$suite_env" "$R/suite_$suite_env"
+  # The policies of each fall between two evaluations, and of the evaluation before it (experiments.falls).
+  if [ -d "runs/gpu/suite_$suite_env" ] && case " $STAGES " in *" suite "*) true ;; *) false ;; esac; then
+    python3 -m experiments.falls "runs/gpu/suite_$suite_env"/*/ --out "$R/falls_$suite_env" --max 4 2>&1 \
+      | grep -v -e "Failed to import warp" -e "Failed to import mujoco_warp" | tee -a "$LOG"
+    (cd "$R" && [ -d "falls_$suite_env" ] && tar czf "falls_$suite_env.tgz" "falls_$suite_env" && rm -rf "falls_$suite_env")
+  fi
+done
 stage physics 240 python3 -m benchmarks.physics --skip-fidelity --settings brax env --num-envs 128 1024 \
   --out "$R/physics_gpu.json"
 stage throughput 240 python3 -m benchmarks.throughput --env hopper --num-envs 128 --iterations 2 --repeats 3 \
