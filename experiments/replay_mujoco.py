@@ -1,14 +1,19 @@
 """Sim-to-sim check: run an exported policy in MuJoCo's own C simulator, with no JAX.
 
     python -m experiments.replay_mujoco policy=FILE env=hopper [episodes=10] [seed=0] [max_steps=1000] [physics=env]
+        [starts=reset]
 
 policy: a file of `experiments.export` (or a shipped expert, envs/experts/<env>.npz), run through the
 numpy bridge (`arc_jax.bridge.load_policy`). env: hopper, walker2d, halfcheetah or ant; default the
 policy's own. physics: `env` (default: the `physics:` of experiments/conf/env/<env>.yaml, what the
 runs train with), `brax` (Brax's own solver options) or a mapping such as
 `{solver: newton, iterations: 4, ls_iterations: 4}`. The env's observation, reward, termination,
-frame skip and reset noise are Brax's (arc_jax/bridge/mujoco_sim.py). Prints each episode's return
-and length and their mean ± std. Bad input: one line, exit code 2.
+frame skip and reset noise are Brax's (arc_jax/bridge/mujoco_sim.py). starts: `reset` (default: Brax's
+reset distribution, drawn with `seed`) or `demo`: episode e starts from the state at step 100 of the
+shipped demos' episode e (mod their number; envs/demos/<env>.npz), a gait under way, for the tasks whose
+observation holds the state (halfcheetah, ant). A policy that runs from the demo's states and stands
+from a reset has lost the start, not the gait. Prints each episode's return and length and their
+mean ± std. Bad input: one line, exit code 2.
 
 Imports numpy, yaml, mujoco and arc_jax.bridge only (tests/test_replay.py runs it where jax cannot be
 imported).
@@ -21,13 +26,18 @@ import sys
 import time
 
 import mujoco
+import numpy as np
 import yaml
 
 from arc_jax.bridge import PolicyFileError, load_policy
 from arc_jax.bridge.mujoco_sim import TASKS, MujocoTask, check_physics, run_episodes
 
 CONF = os.path.join(os.path.dirname(os.path.abspath(__file__)), "conf", "env")
-DEFAULTS = {"policy": None, "env": None, "episodes": 10, "seed": 0, "max_steps": 1000, "physics": "env"}
+DEMOS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "envs", "demos")
+DEFAULTS = {"policy": None, "env": None, "episodes": 10, "seed": 0, "max_steps": 1000, "physics": "env",
+            "starts": "reset"}
+STARTS = ("reset", "demo")
+DEMO_STEP = 100  # starts=demo: each demo episode's state at this step
 
 
 class UsageError(ValueError):
@@ -56,7 +66,25 @@ def parse(argv: list[str]) -> dict:
             args[key] = value
     if args["policy"] is None:
         raise UsageError("policy=FILE is required (an exported policy, e.g. envs/experts/hopper.npz)")
+    if args["starts"] not in STARTS:
+        raise UsageError(f"unknown starts {args['starts']!r}; valid: {', '.join(STARTS)}")
     return args
+
+
+def demo_starts(sim: MujocoTask, episodes: int) -> np.ndarray:
+    """starts=demo: [episodes, obs_size] observations, episode e's the state at step DEMO_STEP of demo
+    episode e mod N (N: the demo episodes longer than DEMO_STEP steps). Raises UsageError for a task
+    whose observation does not hold its state, or without such demos."""
+    try:
+        sim.state_of(np.zeros(sim.task.obs_size))
+    except ValueError as e:
+        raise UsageError(f"starts=demo: {e}") from None
+    with np.load(os.path.join(DEMOS, f"{sim.name}.npz")) as demos:
+        obs, lengths = demos["obs"], demos["lengths"]
+    long = np.flatnonzero(lengths > DEMO_STEP)
+    if long.size == 0:
+        raise UsageError(f"starts=demo: no demo episode of {sim.name} is longer than {DEMO_STEP} steps")
+    return obs[long[np.arange(episodes) % long.size], DEMO_STEP]
 
 
 def env_physics(env: str) -> dict | None:
@@ -101,16 +129,18 @@ def main(argv: list[str]) -> int:
             physics = check_physics(physics)
         except ValueError as e:
             raise UsageError(str(e)) from None
+        sim = MujocoTask(env, physics)
+        starts = demo_starts(sim, args["episodes"]) if args["starts"] == "demo" else None
     except UsageError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
 
-    sim = MujocoTask(env, physics)
     source = args["physics"] if isinstance(args["physics"], str) else "given"
     print(f"{env}: {args['policy']} in MuJoCo {mujoco.__version__} (C, float64), physics {sim.physics} ({source}), "
-          f"dt {sim.dt:g}, {args['episodes']} episodes, seed {args['seed']}, max_steps {args['max_steps']}")
+          f"dt {sim.dt:g}, {args['episodes']} episodes, seed {args['seed']}, max_steps {args['max_steps']}, "
+          f"starts {args['starts']}")
     start = time.time()
-    returns, lengths = run_episodes(policy, sim, args["episodes"], args["seed"], args["max_steps"])
+    returns, lengths = run_episodes(policy, sim, args["episodes"], args["seed"], args["max_steps"], starts)
     for e, (r, n) in enumerate(zip(returns, lengths, strict=True)):
         print(f"episode {e}: return {r:.1f}, length {n}")
     print(f"return {returns.mean():.1f} ± {returns.std():.1f}, length {lengths.mean():.1f} ± {lengths.std():.1f} "

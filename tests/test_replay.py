@@ -71,6 +71,8 @@ def test_same_seed_same_episodes() -> None:
         (["policy=envs/experts/hopper.npz", "steps=5"], "unknown argument 'steps=5'; valid: policy=..., env=..."),
         (["policy=envs/experts/hopper.npz", "physics=mjx"], "physics must be env, brax or a mapping"),
         (["policy=envs/experts/hopper.npz", "physics={solver: pgs}"], "unknown solver 'pgs'; valid solvers: newton"),
+        (["policy=envs/experts/hopper.npz", "starts=mid"], "unknown starts 'mid'; valid: reset, demo"),
+        (["policy=envs/experts/hopper.npz", "starts=demo"], "starts=demo: hopper's observation does not hold"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(argv, message, capsys, monkeypatch) -> None:
@@ -174,3 +176,36 @@ def test_one_step_reward_matches_brax(name) -> None:
     np.testing.assert_allclose(reward, float(after.reward), rtol=1e-4, atol=1e-4)
     np.testing.assert_allclose(obs, np.asarray(after.obs), rtol=1e-3, atol=1e-3)
     assert done == bool(after.done)
+
+
+@pytest.mark.parametrize("name", ["halfcheetah", "ant"])
+def test_state_of_an_observation_steps_on_as_the_state_did(name) -> None:
+    """`state_of` recovers the state an observation came from, up to the horizontal position no
+    observation holds: set into a second simulator, it gives back the observation, and the next three
+    steps under the same actions give the same observations as the first simulator's. Neither holds the
+    solver's warm start, which no observation does (the ant's one iteration depends on it)."""
+    rng, actions = np.random.default_rng(3), np.random.default_rng(4)
+    first = MujocoTask(name, env_physics(name))
+    first.reset(rng)
+    for _ in range(20):  # away from the start pose, moving, and off x = 0
+        obs, _, _ = first.step(actions.uniform(-1, 1, first.task.action_size))
+    assert abs(first.data.qpos[0]) > 1e-3
+    second = MujocoTask(name, env_physics(name))
+    np.testing.assert_allclose(second.set_state(*second.state_of(obs)), obs, rtol=0, atol=1e-12)
+    first.data.qacc_warmstart[:] = 0.0  # as set_state leaves the second's, like a reset
+    for _ in range(3):
+        a = actions.uniform(-1, 1, first.task.action_size)
+        np.testing.assert_allclose(second.step(a)[0], first.step(a)[0], rtol=0, atol=1e-8)
+
+
+def test_demo_starts_are_the_demos_states(monkeypatch) -> None:
+    """starts=demo: episode e begins in the state at step 100 of demo episode e (halfcheetah's 16 demos,
+    all 1000 steps long), and the policy's first observation is that state's."""
+    sim = MujocoTask("halfcheetah", env_physics("halfcheetah"))
+    starts = replay_mujoco.demo_starts(sim, 3)
+    with np.load(os.path.join(ROOT, "envs", "demos", "halfcheetah.npz")) as demos:
+        np.testing.assert_array_equal(starts, demos["obs"][:3, replay_mujoco.DEMO_STEP])
+    seen = []
+    policy = replay_mujoco.load_policy(os.path.join(ROOT, "envs", "experts", "halfcheetah.npz"))
+    replay_mujoco.run_episodes(lambda o: seen.append(o) or policy(o), sim, 3, max_steps=2, starts=starts)
+    np.testing.assert_allclose(np.array(seen[::2]), starts, rtol=0, atol=1e-12)

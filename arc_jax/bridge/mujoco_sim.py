@@ -173,6 +173,22 @@ class MujocoTask:
         mujoco.mj_forward(self.model, self.data)
         return self.observation()
 
+    def state_of(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The (qpos, qvel) an observation of this task came from, its horizontal position set to 0
+        (what no observation holds and no reward or termination reads): halfcheetah's is (q[1:], qd),
+        the ant's (q[2:], qd). The solver's warm start is not in it either: `set_state` starts from
+        none, as a reset does. Raises ValueError for hopper and walker2d, whose observations clip the
+        velocities and hold the torso's height in place of the root's z coordinate."""
+        obs = np.asarray(obs, np.float64)
+        if obs.shape != (self.task.obs_size,):
+            raise ValueError(f"a {self.name} observation has {self.task.obs_size} entries, got shape {obs.shape}")
+        skipped = {"halfcheetah": 1, "ant": 2}.get(self.name)
+        if skipped is None:
+            raise ValueError(f"{self.name}'s observation does not hold its state (clipped velocities, the torso's "
+                             "height for the root's z); states from observations: halfcheetah, ant")
+        nq = self.model.nq - skipped
+        return np.concatenate([np.zeros(skipped), obs[:nq]]), obs[nq:].copy()
+
     def reset(self, rng: np.random.Generator) -> np.ndarray:
         """A fresh start drawn as Brax's reset draws it (with numpy's generator)."""
         s, m = self.task.reset_noise_scale, self.model
@@ -219,13 +235,16 @@ def run_episodes(
     episodes: int,
     seed: int = 0,
     max_steps: int = 1000,
+    starts: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Run `episodes` episodes of up to `max_steps` steps (each ends at termination, whose reward counts,
-    as in `arc_jax.evaluate.rollout`). Returns (returns [episodes], lengths [episodes])."""
+    as in `arc_jax.evaluate.rollout`). Each starts from a reset drawn with `seed`, or, with `starts`
+    ([episodes, obs_size] observations), from the state each observation came from (`state_of`).
+    Returns (returns [episodes], lengths [episodes])."""
     rng = np.random.default_rng(seed)
     returns, lengths = np.zeros(episodes), np.zeros(episodes, int)
     for e in range(episodes):
-        obs = sim.reset(rng)
+        obs = sim.reset(rng) if starts is None else sim.set_state(*sim.state_of(starts[e]))
         for t in range(max_steps):
             obs, reward, done = sim.step(policy(obs))
             returns[e] += reward
