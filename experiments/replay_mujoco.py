@@ -30,7 +30,7 @@ import numpy as np
 import yaml
 
 from arc_jax.bridge import PolicyFileError, load_policy
-from arc_jax.bridge.mujoco_sim import TASKS, MujocoTask, check_physics, run_episodes
+from arc_jax.bridge.mujoco_sim import TASKS, UNOBSERVED_QPOS, MujocoTask, check_physics, run_episodes
 
 CONF = os.path.join(os.path.dirname(os.path.abspath(__file__)), "conf", "env")
 DEMOS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "envs", "demos")
@@ -75,10 +75,9 @@ def demo_starts(sim: MujocoTask, episodes: int) -> np.ndarray:
     """starts=demo: [episodes, obs_size] observations, episode e's the state at step DEMO_STEP of demo
     episode e mod N (N: the demo episodes longer than DEMO_STEP steps). Raises UsageError for a task
     whose observation does not hold its state, or without such demos."""
-    try:
-        sim.state_of(np.zeros(sim.task.obs_size))
-    except ValueError as e:
-        raise UsageError(f"starts=demo: {e}") from None
+    if sim.name not in UNOBSERVED_QPOS:
+        raise UsageError(f"starts=demo: {sim.name}'s observation does not hold its state; valid: "
+                         f"{', '.join(UNOBSERVED_QPOS)}")
     with np.load(os.path.join(DEMOS, f"{sim.name}.npz")) as demos:
         obs, lengths = demos["obs"], demos["lengths"]
     long = np.flatnonzero(lengths > DEMO_STEP)

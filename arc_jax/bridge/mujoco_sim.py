@@ -39,6 +39,9 @@ import numpy as np
 ASSETS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "assets")
 PHYSICS_KEYS = ("solver", "iterations", "ls_iterations", "floor_geoms")
 SOLVERS = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG}
+# The tasks whose observation is the state but its first qpos entries (the horizontal position), and how
+# many it leaves out (`MujocoTask.state_of`).
+UNOBSERVED_QPOS = {"halfcheetah": 1, "ant": 2}
 
 
 @dataclass(frozen=True)
@@ -182,7 +185,7 @@ class MujocoTask:
         obs = np.asarray(obs, np.float64)
         if obs.shape != (self.task.obs_size,):
             raise ValueError(f"a {self.name} observation has {self.task.obs_size} entries, got shape {obs.shape}")
-        skipped = {"halfcheetah": 1, "ant": 2}.get(self.name)
+        skipped = UNOBSERVED_QPOS.get(self.name)
         if skipped is None:
             raise ValueError(f"{self.name}'s observation does not hold its state (clipped velocities, the torso's "
                              "height for the root's z); states from observations: halfcheetah, ant")
