@@ -5,7 +5,7 @@
 # the library in .base/):
 #   run(command="STAGES='learner e2e' bash benchmarks/gpu_run.sh", carry=[".whl", ".base"], timeout_s=600)
 #   run(command="STAGES=table bash benchmarks/gpu_run.sh", carry=[".whl"], timeout_s=600)
-# What comes back: log.txt, falls_<env>.tgz (the suite stage) and, past 8 files, the rest packed in
+# What comes back: log.txt, falls_suite_<env>.tgz (the suite stage) and, past 8 files, the rest packed in
 # results.tgz (tar xzf results.tgz).
 # Optional environment: BUDGET_S (default 540 s of stages), STAGES (names below). A stage whose
 # estimate no longer fits is skipped and said so. JAX_COMPILATION_CACHE_DIR=runs/.jax_cache keeps the
@@ -31,7 +31,9 @@
 #             algorithms are not run again (a table spanning machines, one finished group at a time). The
 #             sampled policy is evaluated too (eval_sampled=true), and each seed's evaluated policy kept
 #             (keep_policies=true): those of every fall between two evaluations and of the one before
-#             it come back in falls_<env>.tgz (experiments.falls)
+#             it come back in falls_suite_<env>.tgz (experiments.falls). SUITE_ARGS adds key=value
+#             settings to every run ("alpha=0.05 train_terminations=false"), SUITE_TAG to the folder's
+#             name (suite_<env><tag>), so a table at other settings does not meet the default one's runs
 #   physics   benchmarks/physics.py speed only (acting, zero actions), the four tasks, 128 and 1024 envs
 #   throughput peers seeds envs   the earlier throughput, peers and scaling benchmarks (peers at both physics
 #             settings: about 570 s, Brax's trainer about 215 s each with its evaluations; a call of its own)
@@ -110,16 +112,21 @@ stage walker 500 python3 -m experiments.run env=walker2d algo=arc_gail seeds=5 t
 for f in results.json metrics.jsonl; do cp runs/gpu/walker/$f "$R/walker_$f" 2>/dev/null; done
 SUITE_ENV=${SUITE_ENV:-walker2d}
 SUITE_ALGOS=${SUITE_ALGOS:-"[arc_f_max_rkl,f_max_rkl,naive_diff_f_max_rkl,arc_gail,gail,naive_diff_gail,bc]"}
+SUITE_ARGS=${SUITE_ARGS:-}  # more key=value settings for every run of the suite, e.g. "alpha=0.05"
+SUITE_TAG=${SUITE_TAG:-}    # appended to the suite's folder name, so that a table at other settings has its own
 for suite_env in $SUITE_ENV; do
-  case " $STAGES " in *" suite "*) echo "suite: env=$suite_env" | tee -a "$LOG" ;; esac
-  stage suite 150 python3 -m experiments.suite env="$suite_env" algos="$SUITE_ALGOS" seeds=5 out="runs/gpu/suite_$suite_env" \
-    progress=false tensorboard=false keep_policies=true eval_sampled=true time_budget_s=$(( BUDGET - ($(date +%s) - START) - 60 ))
-  copy_runs "runs/gpu/suite_$suite_env" "$R/suite_$suite_env"
+  name="suite_$suite_env$SUITE_TAG"
+  case " $STAGES " in *" suite "*) echo "suite: env=$suite_env $SUITE_ARGS -> runs/gpu/$name" | tee -a "$LOG" ;; esac
+  # shellcheck disable=SC2086  # SUITE_ARGS: several words
+  stage suite 150 python3 -m experiments.suite env="$suite_env" algos="$SUITE_ALGOS" seeds=5 out="runs/gpu/$name" \
+    progress=false tensorboard=false keep_policies=true eval_sampled=true $SUITE_ARGS \
+    time_budget_s=$(( BUDGET - ($(date +%s) - START) - 60 ))
+  copy_runs "runs/gpu/$name" "$R/$name"
   # The policies of each fall between two evaluations, and of the evaluation before it (experiments.falls).
-  if [ -d "runs/gpu/suite_$suite_env" ] && case " $STAGES " in *" suite "*) true ;; *) false ;; esac; then
-    python3 -m experiments.falls "runs/gpu/suite_$suite_env"/*/ --out "$R/falls_$suite_env" --max 4 2>&1 \
+  if [ -d "runs/gpu/$name" ] && case " $STAGES " in *" suite "*) true ;; *) false ;; esac; then
+    python3 -m experiments.falls "runs/gpu/$name"/*/ --out "$R/falls_$name" --max 4 2>&1 \
       | grep -v -e "Failed to import warp" -e "Failed to import mujoco_warp" | tee -a "$LOG"
-    (cd "$R" && [ -d "falls_$suite_env" ] && tar czf "falls_$suite_env.tgz" "falls_$suite_env" && rm -rf "falls_$suite_env")
+    (cd "$R" && [ -d "falls_$name" ] && tar czf "falls_$name.tgz" "falls_$name" && rm -rf "falls_$name")
   fi
 done
 stage physics 240 python3 -m benchmarks.physics --skip-fidelity --settings brax env --num-envs 128 1024 \
