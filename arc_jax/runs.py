@@ -417,24 +417,24 @@ def _record(trainer, agent_steps, metrics: dict, ev: dict | None, iteration: int
 
 
 def _evaluated(record: dict, ev: dict) -> dict:
-    import numpy as np
-
-    per_seed = np.asarray(ev["returns"]).mean(axis=1)
-    evaluation = {"eval_return_mean": float(per_seed.mean()), "eval_return_std": float(per_seed.std()),
-                  "eval_returns_per_seed": per_seed.tolist(), **_sampled(ev)}
+    evaluation = {**_return_stats(ev["returns"], "eval"), **_sampled(ev)}
     head = {k: record[k] for k in ("iteration", "env_steps", "gradient_steps")}
     return {**head, **evaluation, **{k: v for k, v in record.items() if k not in head}}
 
 
-def _sampled(ev: dict) -> dict:
-    """The sampled policy's evaluation (`eval_sampled`): mean, std and per seed; {} without it."""
+def _return_stats(returns, name: str) -> dict:
+    """An evaluation's returns [seeds, episodes] as <name>_return_mean and <name>_return_std over the
+    seeds' mean returns, and <name>_returns_per_seed."""
     import numpy as np
 
-    if "returns_sampled" not in ev:
-        return {}
-    per_seed = np.asarray(ev["returns_sampled"]).mean(axis=1)
-    return {"eval_sampled_return_mean": float(per_seed.mean()), "eval_sampled_return_std": float(per_seed.std()),
-            "eval_sampled_returns_per_seed": per_seed.tolist()}
+    per_seed = np.asarray(returns).mean(axis=1)
+    return {f"{name}_return_mean": float(per_seed.mean()), f"{name}_return_std": float(per_seed.std()),
+            f"{name}_returns_per_seed": per_seed.tolist()}
+
+
+def _sampled(ev: dict) -> dict:
+    """The sampled policy's evaluation (`eval_sampled`), as `_return_stats` "eval_sampled"; {} without it."""
+    return _return_stats(ev["returns_sampled"], "eval_sampled") if "returns_sampled" in ev else {}
 
 
 def _check_finite(metrics: dict, run: RunSpec, trainer, iteration: int) -> None:
@@ -652,7 +652,6 @@ def summarise(run: RunSpec, trainer, info: dict, history: list[dict], last_eval:
     """The results.json of a run."""
     import numpy as np
 
-    per_seed = np.asarray(last_eval["returns"]).mean(axis=1)
     wall = history[-1]["wall_clock_s"] if history else 0.0
     env_steps = 0 if trainer.algo.learner == "bc" else iteration * trainer.steps_per_iteration
     return {
@@ -660,9 +659,7 @@ def summarise(run: RunSpec, trainer, info: dict, history: list[dict], last_eval:
         "algo": run.algo,
         "seeds": run.seeds,
         "total_env_steps": int(env_steps),
-        "eval_return_mean": float(per_seed.mean()),
-        "eval_return_std": float(per_seed.std()),
-        "eval_returns_per_seed": per_seed.tolist(),
+        **_return_stats(last_eval["returns"], "eval"),
         "eval_episodes_per_seed": int(np.asarray(last_eval["returns"]).shape[1]),
         **_sampled(last_eval),
         "expert_return_mean": info["expert_return_mean"],
