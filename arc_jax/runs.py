@@ -694,15 +694,21 @@ def train_group(group: list[RunSpec]) -> list[Finished]:
     return run_group(open_group(group))
 
 
-def train_groups(groups: list[list[RunSpec]], on_group: Callable | None = None) -> list[list[Finished] | None]:
-    """Several groups (each as `train_group`) one after the other, in one process. Every group is
-    opened (its settings and directories checked, its state built) before any compiles; then all of
-    them compile at once, in threads (`Trainer.compile`), and train in turn. A run's wall clock counts
-    the compilation's (shared) wall clock and its own group's training.
+def train_groups(groups: list[list[RunSpec]], on_group: Callable | None = None,
+                 concurrent: bool = False) -> list[list[Finished] | None]:
+    """Several groups (each as `train_group`) in one process. Every group is opened (its settings and
+    directories checked, its state built) before any compiles; then all of them compile at once, in
+    threads (`Trainer.compile`), and train in turn, or with `concurrent` all at once, one thread each,
+    so that one group's launches can fill the device while another's wait on the host. A run's wall
+    clock counts the compilation's (shared) wall clock and its own group's training.
 
     A `time_budget_s` (the first run's) is the whole call's, from its start: a group stops at its first
     evaluation past it, and a group not started by then is left (None in the list) for a later call
-    to resume. on_group(opened group, its Finished list, its seconds of training): after each group."""
+    to resume. on_group(opened group, its Finished list, its seconds of training): after each group,
+    one call at a time."""
+    from concurrent.futures import ThreadPoolExecutor
+    from threading import Lock
+
     t_call = time.time()
     budget = groups[0][0].time_budget_s if groups else None
     deadline = None if budget is None else t_call + budget
@@ -710,18 +716,24 @@ def train_groups(groups: list[list[RunSpec]], on_group: Callable | None = None) 
     opened = [open_group(g, built) for g, built in zip(groups, checked, strict=True)]
     t = time.time()
     compile_together([(g.trainer, g.state) for g in opened])
-    compile_wall, out = time.time() - t, []
-    for g in opened:
+    compile_wall, reporting = time.time() - t, Lock()
+
+    def one(g: OpenGroup) -> list[Finished] | None:
         if deadline is not None and time.time() > deadline:
             print(f"time budget of {budget:.0f} s reached: {'+'.join(r.algo for r in g.runs)} not started "
                   f"(run the same command again to go on)", file=sys.stderr)
-            out.append(None)
-            continue
+            return None
         t = time.time()
-        out.append(run_group(g, started=t - compile_wall, deadline=deadline))
+        finished = run_group(g, started=t - compile_wall, deadline=deadline)
         if on_group is not None:
-            on_group(g, out[-1], time.time() - t)
-    return out
+            with reporting:  # the callers' figures and lists are not thread-safe
+                on_group(g, finished, time.time() - t)
+        return finished
+
+    if not concurrent:
+        return [one(g) for g in opened]
+    with ThreadPoolExecutor(max_workers=max(len(opened), 1)) as pool:
+        return list(pool.map(one, opened))
 
 
 def compile_together(trainers: list[tuple[Any, Any]]) -> None:

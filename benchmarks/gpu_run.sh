@@ -21,6 +21,8 @@
 #   table     benchmarks/table.py: hopper's seven algorithms x 5 seeds at the env file's 1M (BC: its 300 steps), pairs
 #             vmapped, every group compiled at once; the run folders (no checkpoints) in table_runs/
 #   compile   benchmarks/compile_groups.py: hopper's three pairs (5 seeds) compiled back to back, then in threads
+#   sidebyside hopper's two critic pairs (300k env steps, 5 seeds) through the suite, the groups in turn and then
+#             side by side (concurrent=true): whether groups training at once share the card
 #   walker    walker2d arc_gail, 5M env steps, 5 seeds, through the CLI
 #   suite     experiments.suite env=$SUITE_ENV (default walker2d; several, space-separated, run in turn, each
 #             with what the budget leaves): the algorithms of $SUITE_ALGOS (default the
@@ -33,7 +35,8 @@
 #             (keep_policies=true): those of every fall between two evaluations and of the one before
 #             it come back in falls_suite_<env>.tgz (experiments.falls). SUITE_ARGS adds key=value
 #             settings to every run ("alpha=0.05 train_terminations=false"), SUITE_TAG to the folder's
-#             name (suite_<env><tag>), so a table at other settings does not meet the default one's runs
+#             name (suite_<env><tag>), so a table at other settings does not meet the default one's runs;
+#             SUITE_ARGS=concurrent=true trains the groups side by side
 #   physics   benchmarks/physics.py speed only (acting, zero actions), the four tasks, 128 and 1024 envs
 #   throughput peers seeds envs   the earlier throughput, peers and scaling benchmarks (peers at both physics
 #             settings: about 570 s, Brax's trainer about 215 s each with its evaluations; a call of its own)
@@ -107,6 +110,14 @@ for f in results.json metrics.jsonl; do cp runs/gpu/e2e/$f "$R/e2e_$f" 2>/dev/nu
 stage compile 300 python3 -m benchmarks.compile_groups --env hopper --seeds 5 --out "$R/compile_groups_gpu.json"
 stage table 480 python3 benchmarks/table.py --env hopper --seeds 5 --out "$R/table_hopper_gpu.json" --runs runs/gpu/table
 copy_runs runs/gpu/table "$R/table_runs"
+# Two groups in turn against side by side (the suite's concurrent=true, a thread each): hopper's two
+# critic pairs, 300k env steps, 5 seeds; the suite's "wall clock per algorithm" is each group's training.
+for way in turn side; do
+  concurrent=false; [ "$way" = side ] && concurrent=true
+  stage sidebyside 150 python3 -m experiments.suite env=hopper algos=[arc_f_max_rkl,arc_gail,f_max_rkl,gail] \
+    seeds=5 total_steps=300000 out=runs/gpu/sidebyside_$way concurrent=$concurrent progress=false tensorboard=false
+  copy_runs runs/gpu/sidebyside_$way "$R/sidebyside_$way"
+done
 stage walker 500 python3 -m experiments.run env=walker2d algo=arc_gail seeds=5 total_steps=5000000 \
   run_dir=runs/gpu/walker progress=false tensorboard=false time_budget_s=$(( BUDGET - ($(date +%s) - START) - 30 ))
 for f in results.json metrics.jsonl; do cp runs/gpu/walker/$f "$R/walker_$f" 2>/dev/null; done

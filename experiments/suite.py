@@ -13,7 +13,8 @@ arc_gail with arc_f_max_rkl, the Naive-Diff pair, when every other setting agree
 program vmapped over (algorithm x seed), the reward transform data per member; each keeps its own
 run folder and results.json. `together=false` runs every algorithm apart. Every group is checked and
 opened before the first trains; then all of them compile at once, in threads, and train in turn
-(`arc_jax.runs.train_groups`). `time_budget_s=` is the whole suite's: the group training then stops at
+(`arc_jax.runs.train_groups`), or with `concurrent=true` side by side, one thread each, each with the
+numbers it has alone. `time_budget_s=` is the whole suite's: the group training then stops at
 its first evaluation past it, later groups are not started, and the same command again resumes what
 is unfinished, so one table can span several calls.
 """
@@ -49,9 +50,11 @@ def main(argv: list[str] | None = None) -> int:
         algos = [algos]
     out = args.pop("out", os.path.join("runs", f"suite-{env}-{time.strftime('%Y%m%d-%H%M%S')}"))
     together = parse_value(args.pop("together", "true"))
-    if not isinstance(together, bool):
-        print(f"error: together= takes true or false, got {together!r}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    concurrent = parse_value(args.pop("concurrent", "false"))
+    for name, value in (("together", together), ("concurrent", concurrent)):
+        if not isinstance(value, bool):
+            print(f"error: {name}= takes true or false, got {value!r}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     rest = [f"{k}={v}" for k, v in args.items()]
     try:  # check every run's arguments before starting the first
         runs = [compose([f"env={env}", f"algo={a}", f"run_dir={os.path.join(out, a)}", *rest]) for a in algos]
@@ -75,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
         timing["+".join(run.algo for run in group.runs)] = seconds
 
     try:
-        train_groups(groups_of(pending, together), done)
+        train_groups(groups_of(pending, together), done, concurrent=concurrent)
     except (UsageError, RunError) as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT

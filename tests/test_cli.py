@@ -263,6 +263,36 @@ def test_nan_stops_the_run_naming_seed_and_step_and_keeps_the_checkpoint(tmp_pat
     assert not (run_dir / "results.json").exists()
 
 
+def test_suite_trains_groups_side_by_side_with_the_numbers_they_have_in_turn(tmp_path, monkeypatch):
+    """concurrent=true trains the groups at once, one thread each, with each group's own numbers."""
+    import threading
+
+    from arc_jax.loop import Trainer
+
+    threads = {}  # the algorithms whose chunks ran in each thread
+    method = Trainer._run_chunk
+
+    def logged(self, *a, **k):
+        threads.setdefault(threading.get_ident(), set()).add(self.cfg.algo)
+        return method(self, *a, **k)
+
+    monkeypatch.setattr(Trainer, "_run_chunk", logged)
+    args = ["env=driving1d", "algos=[arc_gail,gail]", "seeds=2", "total_steps=200", "eval_every=100", *TOY[1:]]
+    assert suite_cli.main([*args, f"out={tmp_path / 'turn'}"]) == 0
+    assert list(threads.values()) == [{"arc_gail", "gail"}]  # in turn: one thread trains both
+    threads.clear()
+    assert suite_cli.main([*args, f"out={tmp_path / 'side'}", "concurrent=true"]) == 0
+    assert sorted(map(sorted, threads.values())) == [["arc_gail"], ["gail"]]  # side by side: a thread each
+    assert threading.get_ident() not in threads
+    for algo in ("arc_gail", "gail"):
+        turn, side = (read_metrics(str(tmp_path / way / algo)) for way in ("turn", "side"))
+        np.testing.assert_allclose([r["eval_returns_per_seed"] for r in side],
+                                   [r["eval_returns_per_seed"] for r in turn], rtol=1e-6)
+        assert json.loads((tmp_path / "side" / algo / "results.json").read_text())["completed"]
+    assert suite_cli.main([*args, f"out={tmp_path / 'bad'}", "concurrent=sometimes"]) == run_cli.EXIT_BAD_INPUT
+    assert not (tmp_path / "bad").exists()
+
+
 def test_suite_and_table(tmp_path, capsys, monkeypatch):
     from arc_jax.loop import Trainer
 
