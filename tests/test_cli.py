@@ -86,6 +86,9 @@ def test_fetch_reach_run_writes_every_file(tmp_path):
     assert all(0 <= r[f"clipped_{m}"] <= 1 for r in rows for m in ("alone", "mixed", "running"))
     assert all({"expert_running", "expert_states_policy_sampled", "expert_states_policy_deterministic"} <= set(r)
                for r in rows)
+    for r in rows:  # the action landscape at the policy's states: the best of the draws tops their mean
+        assert 0 <= r["uniform_above_deterministic"] <= 1
+        assert r["own_states_uniform_best"] > r["own_states_uniform"]
 
 
 def test_killed_run_resumes_to_the_same_numbers(tmp_path):

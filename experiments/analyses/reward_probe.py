@@ -17,6 +17,13 @@ the probe prints the mean logit of
   expert's pairs, and the expert's states with the policy's actions there (sampled, and tanh of the
   mean), with the running statistics: what tells the policy's pairs apart, its states or its actions;
 
+- `own_states_deterministic`, `own_states_uniform`, `own_states_uniform_best`: at the replay's states
+  (the policy's own), with the running statistics, the logit of the policy's deterministic action, of
+  uniform random actions (the mean over `UNIFORM_DRAWS` draws), and of the best of those draws; and
+  `uniform_above_deterministic`, the fraction of draws that score above the deterministic action.
+  Near 0: the policy sits on a peak of the reward's action landscape at its states; near 0.5 or
+  above: what its actor follows there is not the reward;
+
 and the action gradient of the logit in each mode: the mean per-sample norm and the norm of the
 batch-mean gradient (the part that moves the whole policy), and the fraction of policy pairs whose
 logit lies beyond the reward's clip (|l| >= `logit_clip`, 10 by default: their reward is flat in
@@ -38,9 +45,12 @@ from arc_jax import losses
 from experiments.args import parse_overrides
 
 
+UNIFORM_DRAWS = 32  # uniform random actions per replay state, for the action landscape
+
+
 def probe_seed(trainer, state, key: jax.Array) -> dict:
     """One seed's row. state: that seed's TrainState (no seed axis)."""
-    k_replay, k_expert, k_action = jax.random.split(key, 3)
+    k_replay, k_expert, k_action, k_uniform = jax.random.split(key, 4)
     replay = trainer._sample(state, k_replay)
     expert_x = trainer._expert_x(state, k_expert)
     action, _ = losses.sample_policy(trainer.agent.policy_fn, state.agent.actor_params, replay.obs, k_action)
@@ -72,6 +82,17 @@ def probe_seed(trainer, state, key: jax.Array) -> dict:
         "expert_states_policy_deterministic": float(
             jnp.mean(logits(jnp.concatenate([expert_obs, deterministic], -1), False))),
     }
+    # The reward's action landscape at the policy's own states: [B] logits, [draws, B] for uniform actions.
+    own = trainer.agent.act_deterministic(state.agent.actor_params, replay.obs)
+    own_logit = logits(jnp.concatenate([replay.obs, own], -1), False)
+    uniform = jax.random.uniform(k_uniform, (UNIFORM_DRAWS, *own.shape), minval=-1.0, maxval=1.0)
+    uniform_logits = jax.vmap(lambda a: logits(jnp.concatenate([replay.obs, a], -1), False))(uniform)
+    row.update(
+        own_states_deterministic=float(jnp.mean(own_logit)),
+        own_states_uniform=float(jnp.mean(uniform_logits)),
+        own_states_uniform_best=float(jnp.mean(jnp.max(uniform_logits, axis=0))),
+        uniform_above_deterministic=float(jnp.mean(uniform_logits > own_logit[None])),
+    )
     for name, fn in modes.items():
         policy_logits, vjp = jax.vjp(lambda a, fn=fn: fn(jnp.concatenate([replay.obs, a], -1)), action)
         (grad,) = vjp(jnp.ones_like(policy_logits))
@@ -115,7 +136,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     keys = ["disc_expert", "disc_replay", "expert_alone", "policy_alone", "policy_mixed", "policy_running",
-            "expert_running", "expert_states_policy_sampled", "expert_states_policy_deterministic"]
+            "expert_running", "expert_states_policy_sampled", "expert_states_policy_deterministic",
+            "own_states_deterministic", "own_states_uniform", "own_states_uniform_best", "uniform_above_deterministic"]
     print("| seed | env steps | " + " | ".join(keys) + " | grad alone (sample / mean) | grad mixed | grad running"
           " | clipped alone / mixed / running |")
     print("| --- " * (len(keys) + 6) + "|")
