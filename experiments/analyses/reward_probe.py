@@ -44,7 +44,6 @@ import jax.numpy as jnp
 from arc_jax import losses
 from experiments.args import parse_overrides
 
-
 UNIFORM_DRAWS = 32  # uniform random actions per replay state, for the action landscape
 
 
