@@ -60,6 +60,9 @@ def probe_seed(trainer, state, key: jax.Array) -> dict:
     def logits(x, train):
         return disc.logits(params, stats, x, train)[0]
 
+    def running(obs, act):  # the logit of the pairs (obs [B, o], act [B, a]) under the running statistics
+        return logits(jnp.concatenate([obs, act], -1), False)
+
     modes = {  # logit of the policy pairs x_policy [B, o + a] -> [B], one per mode
         "alone": lambda x: logits(x, True),
         "mixed": lambda x: logits(jnp.concatenate([expert_x, x]), True)[n:],
@@ -77,15 +80,14 @@ def probe_seed(trainer, state, key: jax.Array) -> dict:
         "disc_expert": float(jnp.mean(mixed_disc[:n])),
         "expert_alone": float(jnp.mean(logits(expert_x, True))),
         "expert_running": float(jnp.mean(logits(expert_x, False))),
-        "expert_states_policy_sampled": float(jnp.mean(logits(jnp.concatenate([expert_obs, sampled], -1), False))),
-        "expert_states_policy_deterministic": float(
-            jnp.mean(logits(jnp.concatenate([expert_obs, deterministic], -1), False))),
+        "expert_states_policy_sampled": float(jnp.mean(running(expert_obs, sampled))),
+        "expert_states_policy_deterministic": float(jnp.mean(running(expert_obs, deterministic))),
     }
     # The reward's action landscape at the policy's own states: [B] logits, [draws, B] for uniform actions.
     own = trainer.agent.act_deterministic(state.agent.actor_params, replay.obs)
-    own_logit = logits(jnp.concatenate([replay.obs, own], -1), False)
+    own_logit = running(replay.obs, own)
     uniform = jax.random.uniform(k_uniform, (UNIFORM_DRAWS, *own.shape), minval=-1.0, maxval=1.0)
-    uniform_logits = jax.vmap(lambda a: logits(jnp.concatenate([replay.obs, a], -1), False))(uniform)
+    uniform_logits = jax.vmap(lambda a: running(replay.obs, a))(uniform)
     row.update(
         own_states_deterministic=float(jnp.mean(own_logit)),
         own_states_uniform=float(jnp.mean(uniform_logits)),
