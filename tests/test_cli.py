@@ -89,6 +89,11 @@ def test_fetch_reach_run_writes_every_file(tmp_path):
     for r in rows:  # the action landscape at the policy's states: the best of the draws tops their mean
         assert 0 <= r["uniform_above_deterministic"] <= 1
         assert r["own_states_uniform_best"] > r["own_states_uniform"]
+    for r in rows:  # SARC's actor step split into its three terms: together they are the learner's loss
+        assert r["actor_total_norm"] == pytest.approx(r["actor_loss_grad_norm"], rel=1e-4)
+        assert sum(r[f"actor_{t}_share"] for t in reward_probe_cli.ACTOR_TERMS) == pytest.approx(1.0, abs=1e-4)
+        assert all(r[f"actor_{t}_norm"] > 0 for t in reward_probe_cli.ACTOR_TERMS)
+        assert -1 <= r["action_cos_reward_critic"] <= 1
 
 
 def test_killed_run_resumes_to_the_same_numbers(tmp_path):
@@ -336,6 +341,9 @@ def test_suite_and_table(tmp_path, capsys, monkeypatch):
         a, b, c = (row[key.format(m) if "{}" in key else key + m] for m in ("alone", "mixed", "running"))
         assert a == pytest.approx(b, rel=1e-4, abs=1e-5) and a == pytest.approx(c, rel=1e-4, abs=1e-5), key
     assert row["disc_expert"] == pytest.approx(row["expert_alone"], rel=1e-4, abs=1e-5)
+    # SAC's actor follows its critic and entropy alone: no reward term, and the two are its whole loss.
+    assert row["actor_reward_norm"] == 0 and "action_cos_reward_critic" not in row
+    assert row["actor_total_norm"] == pytest.approx(row["actor_loss_grad_norm"], rel=1e-4)
     assert reward_probe_cli.main([str(out / "bc")]) == 2 and "no discriminator" in capsys.readouterr().err
 
 

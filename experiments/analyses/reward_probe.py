@@ -27,7 +27,18 @@ the probe prints the mean logit of
 and the action gradient of the logit in each mode: the mean per-sample norm and the norm of the
 batch-mean gradient (the part that moves the whole policy), and the fraction of policy pairs whose
 logit lies beyond the reward's clip (|l| >= `logit_clip`, 10 by default: their reward is flat in
-the action, so they give the ARC actor no gradient). The MLP discriminator of standard AIL has no
+the action, so they give the ARC actor no gradient); and
+
+- `actor_*`: what the actor's step follows, its loss split into its terms at one learner batch (the
+  batch and reward of training, the actor's own a~ ~ pi(.|s)): the reward r(s, a~) (SARC and
+  Naive-Diff), the critic min C or min Q (SARC and SAC), and the entropy bonus -alpha log pi. For each
+  term, `actor_<term>_norm` is the norm of its gradient in the actor's parameters and
+  `actor_<term>_share` its projection on the whole gradient over the whole gradient's squared norm
+  (the shares sum to 1; a term with share near 1 is what the step follows, one near 0 or below is
+  outweighed or opposed); `action_cos_reward_critic` is the cosine, per sample, of the reward's and
+  the critic's gradients in the action (their mean): whether the two terms pull the action the same
+  way; `actor_loss_grad_norm` is the norm of the learner's own actor loss's gradient there (the
+  terms' sum is minus that gradient: the same norm). The MLP discriminator of standard AIL has no
 batch norm: its three policy modes agree. Writes the rows to `out` (default
 RUN_DIR/reward_probe.json).
 """
@@ -104,6 +115,54 @@ def probe_seed(trainer, state, key: jax.Array) -> dict:
     return row
 
 
+ACTOR_TERMS = ("reward", "critic", "entropy")
+
+
+def actor_terms(trainer, state, key: jax.Array) -> dict:
+    """The actor step's gradient split into its terms (see the module's `actor_*`). state: one seed's."""
+    k_batch, k_action = jax.random.split(key)
+    batch, reward = trainer.learner_batch(state, k_batch)
+    agent = trainer.agent
+    reward = reward if agent.config.differentiates_reward else None  # SAC's actor has no reward term
+    critic_params, alpha = state.agent.critic_params, jnp.exp(state.agent.log_alpha)
+
+    def critic(obs, act):
+        return jnp.min(agent.critic_fn(critic_params, obs, act), axis=0)
+
+    def objectives(actor_params):  # each term of what the actor maximises, a batch mean
+        act, log_prob = losses.sample_policy(agent.policy_fn, actor_params, batch.obs, k_action)
+        terms = {"entropy": -alpha * jnp.mean(log_prob)}
+        if reward is not None:
+            terms["reward"] = jnp.mean(reward(batch.obs, act))
+        if agent.config.critic != "none":
+            terms["critic"] = jnp.mean(critic(batch.obs, act))
+        return terms
+
+    def flat(tree):
+        return jnp.concatenate([jnp.ravel(x) for x in jax.tree_util.tree_leaves(tree)])
+
+    grads = {k: flat(g) for k, g in jax.jacrev(objectives)(state.agent.actor_params).items()}
+    total = sum(grads.values())
+    row = {}
+    for name in ACTOR_TERMS:
+        g = grads.get(name, jnp.zeros_like(total))
+        row[f"actor_{name}_norm"] = float(jnp.linalg.norm(g))
+        row[f"actor_{name}_share"] = float(jnp.vdot(g, total) / jnp.vdot(total, total))
+    row["actor_total_norm"] = float(jnp.linalg.norm(total))
+    # The learner's own actor loss at the same batch and noise: its gradient is minus the terms' sum.
+    critic_fn = None if agent.config.critic == "none" else agent.critic_fn
+    loss_grad = jax.grad(lambda p: losses.actor_loss(p, agent.policy_fn, batch.obs, k_action, alpha, critic_params,
+                                                     critic_fn, reward)[0])(state.agent.actor_params)
+    row["actor_loss_grad_norm"] = float(jnp.linalg.norm(flat(loss_grad)))
+    if reward is not None and agent.config.critic != "none":
+        act, _ = losses.sample_policy(agent.policy_fn, state.agent.actor_params, batch.obs, k_action)
+        g_reward = jax.grad(lambda a: jnp.sum(reward(batch.obs, a)))(act)
+        g_critic = jax.grad(lambda a: jnp.sum(critic(batch.obs, a)))(act)
+        norms = jnp.linalg.norm(g_reward, axis=-1) * jnp.linalg.norm(g_critic, axis=-1)
+        row["action_cos_reward_critic"] = float(jnp.mean(jnp.sum(g_reward * g_critic, -1) / jnp.maximum(norms, 1e-12)))
+    return row
+
+
 def probe(run_dir: str, step: int | None = None, batches: int = 4) -> list[dict]:
     """Rows per seed, each the mean over `batches` independent batches."""
     from arc_jax.runs import load_run
@@ -116,7 +175,9 @@ def probe(run_dir: str, step: int | None = None, batches: int = 4) -> list[dict]
     for i, seed in enumerate(loaded.info["seeds"]):
         state = jax.tree_util.tree_map(lambda x, i=i: x[i], loaded.state)
         keys = jax.random.split(jax.random.fold_in(key, i), batches)
-        samples = [probe_seed(loaded.trainer, state, k) for k in keys]
+        trainer = loaded.trainer
+        samples = [{**probe_seed(trainer, state, k), **actor_terms(trainer, state, jax.random.fold_in(k, 1))}
+                   for k in keys]
         row = {k: sum(s[k] for s in samples) / batches for k in samples[0]}
         rows.append({"seed": seed, "env_steps": int(state.env_steps), **row})
     return rows
@@ -148,6 +209,13 @@ def main(argv: list[str] | None = None) -> int:
         clipped = " / ".join(f"{r[f'clipped_{m}']:.3f}" for m in ("alone", "mixed", "running"))
         print(f"| {r['seed']} | {r['env_steps']} | " + " | ".join(f"{r[k]:.2f}" for k in keys) + " | "
               + " | ".join(grads) + f" | {clipped} |")
+    print("\n| seed | actor gradient norm | " + " | ".join(f"{t}: norm, share" for t in ACTOR_TERMS)
+          + " | cos(reward, critic) in the action |")
+    print("| --- " * (len(ACTOR_TERMS) + 3) + "|")
+    for r in rows:
+        terms = " | ".join(f"{r[f'actor_{t}_norm']:.3g}, {r[f'actor_{t}_share']:.2f}" for t in ACTOR_TERMS)
+        cos = f"{r['action_cos_reward_critic']:.2f}" if "action_cos_reward_critic" in r else ""
+        print(f"| {r['seed']} | {r['actor_total_norm']:.3g} | {terms} | {cos} |")
     out = opts["out"] or os.path.join(run_dir, "reward_probe.json")
     with open(out, "w") as f:
         json.dump(rows, f, indent=1)
