@@ -93,7 +93,7 @@ def test_fetch_reach_run_writes_every_file(tmp_path):
         assert r["actor_total_norm"] == pytest.approx(r["actor_loss_grad_norm"], rel=1e-4)
         assert sum(r[f"actor_{t}_share"] for t in reward_probe_cli.ACTOR_TERMS) == pytest.approx(1.0, abs=1e-4)
         assert all(r[f"actor_{t}_norm"] > 0 for t in reward_probe_cli.ACTOR_TERMS)
-        assert -1 <= r["action_cos_reward_critic"] <= 1
+        assert -1 <= r["action_cos_reward_critic"] <= 1 and 0 <= r["objective_uniform_above_deterministic"] <= 1
 
 
 def test_killed_run_resumes_to_the_same_numbers(tmp_path):

@@ -38,7 +38,10 @@ the action, so they give the ARC actor no gradient); and
   outweighed or opposed); `action_cos_reward_critic` is the cosine, per sample, of the reward's and
   the critic's gradients in the action (their mean): whether the two terms pull the action the same
   way; `actor_loss_grad_norm` is the norm of the learner's own actor loss's gradient there (the
-  terms' sum is minus that gradient: the same norm). The MLP discriminator of standard AIL has no
+  terms' sum is minus that gradient: the same norm); `objective_uniform_above_deterministic` is
+  `uniform_above_deterministic` for the actor's objective without the entropy (r + min C for SARC,
+  min Q for SAC) at the batch's states: near 0, the deterministic action sits on that objective's
+  peak, so the actor has climbed what it follows. The MLP discriminator of standard AIL has no
 batch norm: its three policy modes agree. Writes the rows to `out` (default
 RUN_DIR/reward_probe.json).
 """
@@ -121,6 +124,7 @@ ACTOR_TERMS = ("reward", "critic", "entropy")
 def actor_terms(trainer, state, key: jax.Array) -> dict:
     """The actor step's gradient split into its terms (see the module's `actor_*`). state: one seed's."""
     k_batch, k_action = jax.random.split(key)
+    k_uniform = jax.random.fold_in(key, 2)
     batch, reward = trainer.learner_batch(state, k_batch)
     agent = trainer.agent
     reward = reward if agent.config.differentiates_reward else None  # SAC's actor has no reward term
@@ -154,6 +158,13 @@ def actor_terms(trainer, state, key: jax.Array) -> dict:
     loss_grad = jax.grad(lambda p: losses.actor_loss(p, agent.policy_fn, batch.obs, k_action, alpha, critic_params,
                                                      critic_fn, reward)[0])(state.agent.actor_params)
     row["actor_loss_grad_norm"] = float(jnp.linalg.norm(flat(loss_grad)))
+    if agent.config.critic != "none":  # the actor's objective (r + min C, or min Q) over the action
+        def objective(act):
+            return critic(batch.obs, act) + (0.0 if reward is None else reward(batch.obs, act))
+
+        own = objective(agent.act_deterministic(state.agent.actor_params, batch.obs))
+        uniform = jax.random.uniform(k_uniform, (UNIFORM_DRAWS, *batch.action.shape), minval=-1.0, maxval=1.0)
+        row["objective_uniform_above_deterministic"] = float(jnp.mean(jax.vmap(objective)(uniform) > own[None]))
     if reward is not None and agent.config.critic != "none":
         act, _ = losses.sample_policy(agent.policy_fn, state.agent.actor_params, batch.obs, k_action)
         g_reward = jax.grad(lambda a: jnp.sum(reward(batch.obs, a)))(act)
