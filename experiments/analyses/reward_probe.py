@@ -54,6 +54,7 @@ import sys
 
 import jax
 import jax.numpy as jnp
+from jax.flatten_util import ravel_pytree
 
 from arc_jax import losses
 from experiments.args import parse_overrides
@@ -122,30 +123,32 @@ ACTOR_TERMS = ("reward", "critic", "entropy")
 
 
 def actor_terms(trainer, state, key: jax.Array) -> dict:
-    """The actor step's gradient split into its terms (see the module's `actor_*`). state: one seed's."""
+    """The actor step's gradient split into its terms (see the module's `actor_*`). state: one seed's.
+
+    Each term's gradient is the learner's own actor loss (`losses.actor_loss`) with that term alone,
+    at the same batch and noise, its sign turned to what the actor maximises."""
     k_batch, k_action = jax.random.split(key)
     k_uniform = jax.random.fold_in(key, 2)
     batch, reward = trainer.learner_batch(state, k_batch)
-    agent = trainer.agent
+    agent, actor_params = trainer.agent, state.agent.actor_params
     reward = reward if agent.config.differentiates_reward else None  # SAC's actor has no reward term
+    critic_fn = None if agent.config.critic == "none" else agent.critic_fn
     critic_params, alpha = state.agent.critic_params, jnp.exp(state.agent.log_alpha)
 
+    def loss_grad(alpha_, critic_fn_, reward_fn_):  # the actor loss's gradient, flat, with these terms
+        grads = jax.grad(lambda p: losses.actor_loss(p, agent.policy_fn, batch.obs, k_action, alpha_, critic_params,
+                                                     critic_fn_, reward_fn_)[0])(actor_params)
+        return ravel_pytree(grads)[0]
+
     def critic(obs, act):
-        return jnp.min(agent.critic_fn(critic_params, obs, act), axis=0)
+        return jnp.min(critic_fn(critic_params, obs, act), axis=0)
 
-    def objectives(actor_params):  # each term of what the actor maximises, a batch mean
-        act, log_prob = losses.sample_policy(agent.policy_fn, actor_params, batch.obs, k_action)
-        terms = {"entropy": -alpha * jnp.mean(log_prob)}
-        if reward is not None:
-            terms["reward"] = jnp.mean(reward(batch.obs, act))
-        if agent.config.critic != "none":
-            terms["critic"] = jnp.mean(critic(batch.obs, act))
-        return terms
-
-    def flat(tree):
-        return jnp.concatenate([jnp.ravel(x) for x in jax.tree_util.tree_leaves(tree)])
-
-    grads = {k: flat(g) for k, g in jax.jacrev(objectives)(state.agent.actor_params).items()}
+    alone = {"entropy": (alpha, None, None)}  # each term present: the loss's arguments with it alone
+    if reward is not None:
+        alone["reward"] = (0.0, None, reward)
+    if critic_fn is not None:
+        alone["critic"] = (0.0, critic_fn, None)
+    grads = {name: -loss_grad(*args) for name, args in alone.items()}
     total = sum(grads.values())
     row = {}
     for name in ACTOR_TERMS:
@@ -153,20 +156,17 @@ def actor_terms(trainer, state, key: jax.Array) -> dict:
         row[f"actor_{name}_norm"] = float(jnp.linalg.norm(g))
         row[f"actor_{name}_share"] = float(jnp.vdot(g, total) / jnp.vdot(total, total))
     row["actor_total_norm"] = float(jnp.linalg.norm(total))
-    # The learner's own actor loss at the same batch and noise: its gradient is minus the terms' sum.
-    critic_fn = None if agent.config.critic == "none" else agent.critic_fn
-    loss_grad = jax.grad(lambda p: losses.actor_loss(p, agent.policy_fn, batch.obs, k_action, alpha, critic_params,
-                                                     critic_fn, reward)[0])(state.agent.actor_params)
-    row["actor_loss_grad_norm"] = float(jnp.linalg.norm(flat(loss_grad)))
-    if agent.config.critic != "none":  # the actor's objective (r + min C, or min Q) over the action
+    # The whole loss at once: its gradient is minus the terms' sum.
+    row["actor_loss_grad_norm"] = float(jnp.linalg.norm(loss_grad(alpha, critic_fn, reward)))
+    if critic_fn is not None:  # the actor's objective (r + min C, or min Q) over the action
         def objective(act):
             return critic(batch.obs, act) + (0.0 if reward is None else reward(batch.obs, act))
 
-        own = objective(agent.act_deterministic(state.agent.actor_params, batch.obs))
+        own = objective(agent.act_deterministic(actor_params, batch.obs))
         uniform = jax.random.uniform(k_uniform, (UNIFORM_DRAWS, *batch.action.shape), minval=-1.0, maxval=1.0)
         row["objective_uniform_above_deterministic"] = float(jnp.mean(jax.vmap(objective)(uniform) > own[None]))
-    if reward is not None and agent.config.critic != "none":
-        act, _ = losses.sample_policy(agent.policy_fn, state.agent.actor_params, batch.obs, k_action)
+    if reward is not None and critic_fn is not None:
+        act, _ = losses.sample_policy(agent.policy_fn, actor_params, batch.obs, k_action)
         g_reward = jax.grad(lambda a: jnp.sum(reward(batch.obs, a)))(act)
         g_critic = jax.grad(lambda a: jnp.sum(critic(batch.obs, a)))(act)
         norms = jnp.linalg.norm(g_reward, axis=-1) * jnp.linalg.norm(g_critic, axis=-1)
@@ -183,10 +183,10 @@ def probe(run_dir: str, step: int | None = None, batches: int = 4) -> list[dict]
         raise ValueError(f"{run_dir}: algo '{loaded.info['algo']}' has no discriminator to probe")
     rows = []
     key = jax.random.PRNGKey(0)
+    trainer = loaded.trainer
     for i, seed in enumerate(loaded.info["seeds"]):
         state = jax.tree_util.tree_map(lambda x, i=i: x[i], loaded.state)
         keys = jax.random.split(jax.random.fold_in(key, i), batches)
-        trainer = loaded.trainer
         samples = [{**probe_seed(trainer, state, k), **actor_terms(trainer, state, jax.random.fold_in(k, 1))}
                    for k in keys]
         row = {k: sum(s[k] for s in samples) / batches for k in samples[0]}
